@@ -1,0 +1,155 @@
+"""The ``hypermpc`` command line (SPEC §7)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+SYSTEM_NAMES = ("pendulum",)
+
+
+def _progress_factory(desc: str):
+    from tqdm.auto import tqdm
+
+    def make(total: int):
+        return tqdm(total=total, desc=desc, unit="step", dynamic_ncols=True, leave=True,
+                    mininterval=1.0)
+
+    return make
+
+
+def _fail(message: str) -> None:
+    click.echo(f"error: {message}", err=True)
+    sys.exit(2)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="hypermpc")
+def main() -> None:
+    """HyperPM and HyperMPC: learn trajectories of an analytic model's parameters.
+
+    Typical use: generate (or bring) data, train predictors, evaluate them, or reproduce
+    a paper experiment with one command.
+    """
+
+
+@main.command()
+@click.argument("system", type=click.Choice(SYSTEM_NAMES))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Folder for episodes.parquet and schema.json.")
+@click.option("--episodes", default=360, show_default=True, type=click.IntRange(min=1),
+              help="Number of 10 s episodes.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
+@click.option("--no-backlash", is_flag=True,
+              help="Simulate the pendulum without backlash (sanity-check data).")
+def generate(system: str, out_dir: str, episodes: int, seed: int, no_backlash: bool) -> None:
+    """Simulate a dataset for SYSTEM in the user-data format (SPEC §8)."""
+    import time
+
+    from hypermpc.systems.registry import get_system
+
+    sysdef = get_system(system)
+    t0 = time.perf_counter()
+    path = sysdef.generate(out_dir, episodes, seed, backlash=not no_backlash)
+    click.echo(f"wrote {episodes} episodes to {path} in {time.perf_counter() - t0:.1f} s")
+
+
+@main.command()
+@click.argument("system", type=click.Choice(SYSTEM_NAMES))
+@click.option("--model", "predictor", required=True,
+              type=click.Choice(["const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm",
+                                 "hyperpm_eac"]), help="Predictor to train (SPEC §4).")
+@click.option("--data", "data_dir", required=True, type=click.Path(exists=True),
+              help="Dataset folder (with schema.json/.toml) or schema file.")
+@click.option("--out", "run_dir", required=True, type=click.Path(file_okay=False),
+              help="Run directory for checkpoints and logs.")
+@click.option("--preset", default="quick", show_default=True,
+              type=click.Choice(["quick", "paper", "tiny"]), help="Hyper-parameter preset.")
+@click.option("--epochs", type=click.IntRange(min=1), default=None,
+              help="Override the preset's number of epochs.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Training seed.")
+@click.option("--init", "init_run", type=click.Path(exists=True, file_okay=False),
+              default=None, help="Run directory (normally const_l's) whose θ initialises "
+              "this predictor; default: the model's nominal values.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted run in --out.")
+def train(system, predictor, data_dir, run_dir, preset, epochs, seed, init_run, resume):
+    """Train one predictor on a dataset; keeps the epoch with the best validation error."""
+    from hypermpc.data import DataError
+    from hypermpc.pipeline import train_run
+    from hypermpc.training.checkpoint import CheckpointError
+    from hypermpc.training.trainer import TrainingDiverged
+
+    try:
+        result = train_run(system, predictor, data_dir, run_dir, preset_name=preset,
+                           epochs=epochs, seed=seed, init_run=init_run, resume=resume,
+                           progress=_progress_factory(predictor))
+    except (DataError, CheckpointError) as exc:
+        _fail(str(exc))
+    except TrainingDiverged as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(3)
+    click.echo(f"{predictor}: best validation error {result.best_val_error:.5g} at epoch "
+               f"{result.best_epoch}; {result.stopped}; checkpoint in {run_dir}")
+
+
+@main.command()
+@click.option("--data", "data_dir", required=True, type=click.Path(exists=True),
+              help="The dataset the runs were trained on.")
+@click.argument("run_dirs", nargs=-1, required=True, type=click.Path(exists=True,
+                                                                     file_okay=False))
+@click.option("--split", default="test", show_default=True,
+              type=click.Choice(["train", "val", "test"]), help="Which split to evaluate.")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None,
+              help="Also write the prediction section as JSON to this file.")
+def evaluate(data_dir, run_dirs, split, json_out):
+    """Long-horizon prediction error of trained RUN_DIRS (markdown table)."""
+    from hypermpc._io import atomic_write_json
+    from hypermpc.data import DataError
+    from hypermpc.evaluation.report import prediction_section, prediction_table
+    from hypermpc.pipeline import evaluate_runs
+    from hypermpc.systems.registry import get_system
+    from hypermpc.training.checkpoint import CheckpointError
+
+    try:
+        results = evaluate_runs(data_dir, list(run_dirs), split=split)
+    except (DataError, CheckpointError, ValueError) as exc:
+        _fail(str(exc))
+    metrics = {n: r["metrics"] for n, r in results.items()}
+    system = get_system(next(iter(results.values()))["config"]["system"])
+    click.echo(prediction_table(metrics, reference=system.reference))
+    if json_out:
+        atomic_write_json(json_out, prediction_section(metrics))
+
+
+@main.command()
+@click.argument("system", type=click.Choice(SYSTEM_NAMES))
+@click.option("--preset", default="quick", show_default=True,
+              type=click.Choice(["quick", "paper", "tiny"]),
+              help="quick: ≤ 20 min on 2 CPU cores; paper: the paper's settings (hours).")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Output folder: results.json, report.md, figures/, runs/, data/.")
+@click.option("--data", "data_path", type=click.Path(exists=True), default=None,
+              help="Use this dataset instead of generating one.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
+def reproduce(system, preset, out_dir, data_path, seed):
+    """Run a paper experiment end to end and write its report."""
+    from hypermpc.data import DataError
+    from hypermpc.systems.pendulum.reproduce import reproduce_pendulum
+
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    try:
+        payload = reproduce_pendulum(out_dir, preset, data_path=data_path, seed=seed,
+                                     progress_factory=_progress_factory,
+                                     log=lambda m: click.echo(m, err=True))
+    except DataError as exc:
+        _fail(str(exc))
+    pred = payload["prediction"]
+    for name, row in pred.items():
+        click.echo(f"{name:12s} error {row['error_mean']:.4g} ± {row['error_std']:.3g}")
+    click.echo(f"total {payload['timing']['total_s']:.0f} s; report: {Path(out_dir) / 'report.md'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,47 @@
+"""Markdown report and ``results.json`` (SPEC §7) for a reproduced experiment."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from hypermpc.evaluation.metrics import PredictionMetrics
+
+__all__ = ["prediction_section", "prediction_table"]
+
+
+def prediction_section(metrics: Mapping[str, PredictionMetrics]) -> dict:
+    """The ``prediction`` section of ``results.json``."""
+    out = {}
+    for name, m in metrics.items():
+        out[name] = {"error_mean": m.error_mean, "error_std": m.error_std,
+                     "improvement_pct": m.improvement_pct, "n_windows": m.n_windows,
+                     "rmse": m.rmse}
+    return out
+
+
+def _fmt(value, spec: str = ".3f") -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "—"
+    return format(value, spec)
+
+
+def prediction_table(metrics: Mapping[str, PredictionMetrics],
+                     paper: Mapping[str, Mapping] | None = None, reference: str = "const_s"
+                     ) -> str:
+    """Markdown table: our error ± std and improvement beside the paper's numbers."""
+    rmse_names = list(next(iter(metrics.values())).rmse) if metrics else []
+    head = ["model", "error (ours)", "± std", f"improvement vs {reference} [%]"]
+    head += [f"RMSE {n}" for n in rmse_names]
+    if paper is not None:
+        head += ["error (paper)", "improvement (paper) [%]"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, m in metrics.items():
+        row = [f"`{name}`", _fmt(m.error_mean, ".4g"), _fmt(m.error_std, ".3g"),
+               _fmt(m.improvement_pct, ".2f")]
+        row += [_fmt(m.rmse[n], ".3g") for n in rmse_names]
+        if paper is not None:
+            p = paper.get(name, {})
+            row += [_fmt(p.get("error"), ".4g"), _fmt(p.get("improvement"), ".2f")]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)

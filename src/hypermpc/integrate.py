@@ -1,0 +1,71 @@
+"""Fixed-step RK4 integration of time-varying dynamics: batched, differentiable rollouts.
+
+Parameter timing (SPEC §5): a rollout of ``K`` steps of length ``dt`` takes parameters
+sampled at the half steps ``t = j·dt/2``, ``j = 0 … 2K`` (``theta_half [2K + 1, P]``);
+RK4 step ``k`` uses ``theta_half[2k]`` (start, for k1), ``theta_half[2k + 1]`` (midpoint,
+for k2 and k3) and ``theta_half[2k + 2]`` (end, for k4). The control is held constant over
+a step (zero-order hold). This is the clean indexing the reference (§2.2) allows instead of
+its one-step-ahead ``θ_{2g}`` offset.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["rk4_step", "rollout", "half_step_times"]
+
+Dynamics = Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
+
+
+def rk4_step(f: Dynamics, x, u, theta_start, theta_mid, theta_end, dt: float):
+    """One classical RK4 step of ``ẋ = f(x, u, θ(t))`` with θ given at start, mid and end.
+
+    Generic over array types: the MPC calls it on CasADi expressions, training on JAX arrays.
+    """
+    k1 = f(x, u, theta_start)
+    k2 = f(x + 0.5 * dt * k1, u, theta_mid)
+    k3 = f(x + 0.5 * dt * k2, u, theta_mid)
+    k4 = f(x + dt * k3, u, theta_end)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def half_step_times(n_steps: int, dt: float):
+    """Times ``j·dt/2``, ``j = 0 … 2·n_steps``, at which a rollout samples θ (seconds)."""
+    return jnp.arange(2 * n_steps + 1) * (0.5 * dt)
+
+
+def rollout(f: Dynamics, x0: jax.Array, controls: jax.Array, theta_half: jax.Array,
+            dt: float, unroll: int = 1) -> jax.Array:
+    """Roll out time-varying dynamics with RK4 under ``lax.scan``.
+
+    Args:
+        f: ``f(x [nx], u [nu], theta [P]) -> ẋ [nx]`` for one sample (vmap for batches).
+        x0: initial state ``[nx]``.
+        controls: ``[K, nu]`` controls, ``controls[k]`` held over step k (extra rows beyond
+            the number of steps implied by ``theta_half`` are ignored).
+        theta_half: ``[2K + 1, P]`` parameters at the half steps (see module docstring).
+        dt: step length in seconds.
+        unroll: ``lax.scan`` unroll factor (performance only).
+
+    Returns:
+        ``[K + 1, nx]`` states, row 0 is ``x0``.
+    """
+    n_steps = (theta_half.shape[0] - 1) // 2
+    if theta_half.shape[0] != 2 * n_steps + 1:
+        raise ValueError(f"theta_half must have an odd number of rows, got {theta_half.shape}")
+    if controls.shape[0] < n_steps:
+        raise ValueError(
+            f"need at least {n_steps} control rows for {n_steps} steps, got {controls.shape[0]}"
+        )
+    xs = (controls[:n_steps], theta_half[0:-1:2], theta_half[1::2], theta_half[2::2])
+
+    def body(x, step_inputs):
+        u, th0, thm, th1 = step_inputs
+        x_next = rk4_step(f, x, u, th0, thm, th1, dt)
+        return x_next, x_next
+
+    _, traj = jax.lax.scan(body, x0, xs, unroll=unroll)
+    return jnp.concatenate([x0[None], traj], axis=0)

@@ -1,0 +1,27 @@
+"""Parameter predictors behind one interface (SPEC §4)."""
+
+from hypermpc.predictors._base import (
+    Frozen,
+    GRUEncoder,
+    HistoryNormaliser,
+    Predictor,
+    trainable_filter,
+)
+from hypermpc.predictors.constant import ConstantPredictor
+from hypermpc.predictors.hyperdynamics import HyperDynamicsPredictor
+from hypermpc.predictors.hyperpm import CausalMaskedLinear, HyperPMPredictor, causal_block_mask
+from hypermpc.predictors.specs import (
+    PREDICTOR_NAMES,
+    HyperDynamicsConfig,
+    HyperPMConfig,
+    PredictorSpec,
+    ResidualConfig,
+    build_predictor,
+)
+
+__all__ = [
+    "Frozen", "GRUEncoder", "HistoryNormaliser", "Predictor", "trainable_filter",
+    "ConstantPredictor", "HyperDynamicsPredictor", "HyperPMPredictor", "CausalMaskedLinear",
+    "causal_block_mask", "PREDICTOR_NAMES", "HyperDynamicsConfig", "HyperPMConfig",
+    "PredictorSpec", "ResidualConfig", "build_predictor",
+]

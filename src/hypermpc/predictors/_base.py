@@ -1,0 +1,164 @@
+"""The one predictor interface and the pieces every predictor shares.
+
+Every parameter predictor maps ``(history states, history controls, planned controls)`` to
+the control points of a parameter trajectory over the horizon (SPEC §3). Constant and
+HyperDynamics predictors return one control point (a constant trajectory); HyperPM returns
+``n``. Training, evaluation and MPC only call :meth:`Predictor.__call__` and evaluate the
+returned control points with a basis matrix (:func:`hypermpc.bspline.basis_matrix`).
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hypermpc.models import DynamicsModel
+
+__all__ = [
+    "Frozen",
+    "Predictor",
+    "HistoryNormaliser",
+    "GRUEncoder",
+    "trainable_filter",
+    "to_raw",
+    "from_raw",
+    "small_normal",
+]
+
+
+class Frozen(eqx.Module):
+    """An array that is part of a model but never trained (masks, fit matrices, scales)."""
+
+    value: jax.Array
+
+    def __init__(self, value):
+        self.value = jnp.asarray(value)
+
+
+def trainable_filter(module) -> object:
+    """Pytree of bools: True for floating-point arrays that training may update."""
+    return jax.tree_util.tree_map(
+        lambda leaf: (not isinstance(leaf, Frozen)) and eqx.is_inexact_array(leaf),
+        module,
+        is_leaf=lambda leaf: isinstance(leaf, Frozen),
+    )
+
+
+def to_raw(theta: np.ndarray, positive: np.ndarray) -> np.ndarray:
+    """Map parameters to the unconstrained space: ``log`` where positive."""
+    theta = np.asarray(theta, dtype=float)
+    if np.any(theta[positive] <= 0):
+        bad = np.flatnonzero(positive & (theta <= 0))
+        raise ValueError(f"positive parameters at indices {bad.tolist()} are <= 0: {theta[bad]}")
+    return np.where(positive, np.log(np.where(positive, theta, 1.0)), theta)
+
+
+def from_raw(raw: jax.Array, positive: jax.Array) -> jax.Array:
+    """Inverse of :func:`to_raw`: ``exp`` where positive."""
+    return jnp.where(positive, jnp.exp(raw), raw)
+
+
+def small_normal(key, shape, std: float = 1e-3) -> jax.Array:
+    """``N(0, std²)`` initialisation (reference §1.6: last layers start near zero)."""
+    return std * jax.random.normal(key, shape)
+
+
+class HistoryNormaliser(eqx.Module):
+    """Turns raw history rows into network features (reference §1.9).
+
+    Angles become ``(sin, cos)``; other states and controls are divided by a per-channel
+    scale (the maximum |value| of the training set, stored with the checkpoint).
+    """
+
+    angle_mask: tuple[bool, ...] = eqx.field(static=True)
+    state_scale: Frozen
+    control_scale: Frozen
+
+    def __init__(self, angle_mask, state_scale, control_scale):
+        self.angle_mask = tuple(bool(a) for a in angle_mask)
+        self.state_scale = Frozen(np.asarray(state_scale, dtype=np.float32))
+        self.control_scale = Frozen(np.asarray(control_scale, dtype=np.float32))
+
+    @classmethod
+    def fit(cls, model: DynamicsModel, states: np.ndarray, controls: np.ndarray
+            ) -> HistoryNormaliser:
+        """Scales from training data: ``states [..., nx]``, ``controls [..., nu]``."""
+        s = np.abs(np.asarray(states)).reshape(-1, model.nx).max(axis=0)
+        c = np.abs(np.asarray(controls)).reshape(-1, model.nu).max(axis=0)
+        angle = np.array([v.angle for v in model.states])
+        s = np.where(angle, 1.0, s)
+        return cls(angle, np.where(s > 0, s, 1.0), np.where(c > 0, c, 1.0))
+
+    @property
+    def n_features(self) -> int:
+        return sum(2 if a else 1 for a in self.angle_mask) + self.control_scale.value.shape[0]
+
+    def __call__(self, states: jax.Array, controls: jax.Array) -> jax.Array:
+        """``states [T, nx]``, ``controls [T, nu]`` -> features ``[T, n_features]``."""
+        feats = []
+        scale = self.state_scale.value
+        for i, is_angle in enumerate(self.angle_mask):
+            if is_angle:
+                feats += [jnp.sin(states[:, i]), jnp.cos(states[:, i])]
+            else:
+                feats.append(states[:, i] / scale[i])
+        cols = jnp.stack(feats, axis=-1)
+        return jnp.concatenate([cols, controls / self.control_scale.value], axis=-1)
+
+    def scale_controls(self, controls: jax.Array) -> jax.Array:
+        return controls / self.control_scale.value
+
+
+class GRUEncoder(eqx.Module):
+    """One-layer GRU over the normalised history; returns the last hidden state ``[d_h]``."""
+
+    cell: eqx.nn.GRUCell
+
+    def __init__(self, n_features: int, hidden_size: int, *, key):
+        self.cell = eqx.nn.GRUCell(n_features, hidden_size, key=key)
+
+    def __call__(self, features: jax.Array) -> jax.Array:
+        def body(h, x):
+            return self.cell(x, h), None
+
+        h0 = jnp.zeros((self.cell.hidden_size,), features.dtype)
+        h, _ = jax.lax.scan(body, h0, features)
+        return h
+
+
+class Predictor(eqx.Module):
+    """Base class: ``(history, planned controls) -> parameter control points``.
+
+    Subclasses have the static fields ``model`` (the dynamics model whose parameters they
+    predict) and ``n_control_points``, and implement :meth:`__call__` and
+    :attr:`theta_const`.
+    """
+
+    @abc.abstractmethod
+    def __call__(self, history_states: jax.Array, history_controls: jax.Array,
+                 planned_controls: jax.Array, *, key: jax.Array | None = None,
+                 training: bool = False) -> tuple[jax.Array, jax.Array]:
+        """Predict the parameter trajectory for one sample.
+
+        Args:
+            history_states: ``[T_o, nx]`` states at samples ``i - T_o … i - 1``.
+            history_controls: ``[T_o, nu]`` controls at the same samples.
+            planned_controls: ``[H, nu]`` planned controls at samples ``i … i + H - 1``
+                (the dataset's controls in training, the shifted previous plan in MPC).
+            key: PRNG key for training-time noise; unused in evaluation.
+            training: True only inside the training step (enables σ_robust noise).
+
+        Returns:
+            ``(control_points [n, P], deviation [n, P])``: the spline control points of θ
+            over the horizon, and the deviations the L1 regulariser n_reg penalises
+            (``Δ - 1`` for HyperPM, zeros for models without a regulariser).
+        """
+
+    @property
+    @abc.abstractmethod
+    def theta_const(self) -> jax.Array:
+        """θ_const ``[P]``: the value the trajectory returns to past the horizon."""

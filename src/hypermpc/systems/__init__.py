@@ -1,0 +1,1 @@
+"""Simulated systems: MuJoCo simulators, dataset generators and control tasks."""

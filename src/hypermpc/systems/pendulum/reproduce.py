@@ -1,0 +1,190 @@
+"""``hypermpc reproduce pendulum``: generate -> train all predictors -> evaluate -> report."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hypermpc._io import atomic_write_json, atomic_write_text
+from hypermpc.evaluation.figures import plot_parameter_trajectories, plot_rollouts
+from hypermpc.evaluation.report import prediction_section, prediction_table
+from hypermpc.pipeline import evaluate_runs, train_run
+from hypermpc.predictors import PREDICTOR_NAMES
+from hypermpc.systems.pendulum.experiment import PAPER_TABLE1, PENDULUM_SYSTEM
+from hypermpc.training.trainer import TrainingDiverged
+
+__all__ = ["reproduce_pendulum", "select_illustration_windows"]
+
+
+def select_illustration_windows(contact: np.ndarray, episodes: np.ndarray, count: int = 4
+                                ) -> list[int]:
+    """Pick test windows to plot by a rule that ignores every model's error.
+
+    The windows with the most gear engage/disengage transitions, at most one per episode,
+    so the figures show backlash at work.
+
+    Args:
+        contact: ``[N, H]`` hidden contact flag of each window.
+        episodes: ``[N]`` episode index of each window.
+    """
+    changes = np.abs(np.diff(contact, axis=1)).sum(axis=1)
+    chosen, used = [], set()
+    for idx in np.argsort(-changes, kind="stable"):
+        if episodes[idx] in used:
+            continue
+        chosen.append(int(idx))
+        used.add(episodes[idx])
+        if len(chosen) == count:
+            break
+    return chosen
+
+
+def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
+                       data_path: str | Path | None = None, seed: int = 0,
+                       progress_factory=None, log=print) -> dict:
+    """Run the whole prediction experiment and write ``results.json``, ``report.md``, figures.
+
+    Args:
+        out_dir: output folder (``data/``, ``runs/<name>/``, ``figures/``, report files).
+        preset_name: ``quick`` or ``paper``.
+        data_path: use this dataset instead of generating one.
+        seed: seed of data generation and training.
+        progress_factory: ``(description) -> progress(total)`` for the trainer, or None.
+        log: function printing one status line.
+    """
+    t_start = time.perf_counter()
+    out = Path(out_dir)
+    system = PENDULUM_SYSTEM
+    preset = system.preset(preset_name)
+    if data_path is None:
+        data_path = out / "data"
+        if not (Path(data_path) / "schema.json").exists():
+            log(f"generating {preset.n_episodes} episodes of the pendulum with backlash ...")
+            t0 = time.perf_counter()
+            system.generate(data_path, preset.n_episodes, seed)
+            log(f"  done in {time.perf_counter() - t0:.1f} s -> {data_path}")
+    timings: dict[str, float] = {}
+    run_dirs: dict[str, Path] = {}
+    notes: list[str] = []
+    order = [s.name for s in preset.predictors]
+    for name in order:
+        spec = preset.spec(name)
+        run_dir = out / "runs" / name
+        init = run_dirs.get(spec.init_from) if spec.init_from else None
+        log(f"training {name} ({spec.mode}, batch {spec.batch_size}"
+            + (f", initialised from {spec.init_from}" if init else "") + ") ...")
+        t0 = time.perf_counter()
+        try:
+            result = train_run(system.name, name, data_path, run_dir, preset_name=preset.name,
+                               seed=seed, init_run=init,
+                               progress=progress_factory(name) if progress_factory else None)
+            status = result.stopped
+        except TrainingDiverged as exc:
+            result, status = exc.result, str(exc)
+            notes.append(f"`{name}`: {exc}")
+        timings[name] = time.perf_counter() - t0
+        run_dirs[name] = run_dir
+        log(f"  {name}: best validation error {result.best_val_error:.4g} at epoch "
+            f"{result.best_epoch} ({timings[name]:.0f} s, {status})")
+
+    log("evaluating on the test episodes ...")
+    results = evaluate_runs(data_path, [run_dirs[n] for n in order])
+    ordered = {n: results[n] for n in PREDICTOR_NAMES if n in results}
+    metrics = {n: r["metrics"] for n, r in ordered.items()}
+    figures = _figures(out / "figures", ordered, system)
+    payload = {
+        "system": system.name, "preset": preset.name,
+        "prediction": prediction_section(metrics),
+        "timing": {"total_s": time.perf_counter() - t_start,
+                   "train_s": timings},
+        "settings": {"history": preset.history, "horizon": preset.horizon,
+                     "n_episodes": preset.n_episodes, "split_seed": preset.split_seed,
+                     "seed": seed},
+    }
+    atomic_write_json(out / "results.json", payload)
+    atomic_write_text(out / "report.md", _report(payload, metrics, figures, notes, out))
+    payload["timing"]["total_s"] = time.perf_counter() - t_start
+    atomic_write_json(out / "results.json", payload)
+    log(f"wrote {out / 'results.json'} and {out / 'report.md'}")
+    return payload
+
+
+def _figures(fig_dir: Path, results: dict, system) -> list[Path]:
+    any_result = next(iter(results.values()))
+    windows = any_result["windows"]
+    contact = windows.extras.get("contact")
+    if contact is None:
+        contact = np.ones(windows.states.shape[:2])
+    chosen = select_illustration_windows(contact, windows.episode)
+    dt = any_result["config"]["sample_time"]
+    t = np.arange(windows.states.shape[1]) * dt
+    labels = [f"test window {i} (episode {windows.episode[i]}, start {windows.start[i]})"
+              for i in chosen]
+    truth = windows.states[chosen]
+    preds = {n: r["predicted"][chosen] for n, r in results.items()}
+    span = [(truth[..., s].min(), truth[..., s].max()) for s in range(truth.shape[2])]
+    ylims = [(lo - 0.5 * (hi - lo) - 0.5, hi + 0.5 * (hi - lo) + 0.5) for lo, hi in span]
+    paths = [plot_rollouts(fig_dir / "prediction_rollouts.png", t, truth, preds,
+                           ["q [rad]", "dq [rad/s]"], labels, ylims)]
+    if "hyperpm" in results:
+        r = results["hyperpm"]
+        theta = r["theta_half"][chosen][:, ::2]  # samples at the state times
+        paths.append(plot_parameter_trajectories(
+            fig_dir / "hyperpm_parameters.png", t, theta, system.model.parameter_names,
+            contact[chosen], "gears in contact", np.asarray(r["predictor"].theta_const),
+            labels))
+    return paths
+
+
+def _report(payload: dict, metrics: dict, figures: list[Path], notes: list[str], out: Path
+            ) -> str:
+    pred = payload["prediction"]
+    lines = [
+        f"# Pendulum with backlash — long-horizon prediction ({payload['preset']} preset)",
+        "",
+        f"Horizon {payload['settings']['horizon']} samples at 100 Hz, history "
+        f"{payload['settings']['history']} samples, {payload['settings']['n_episodes']} "
+        "episodes split 70/20/10 by episode. Error = per-window mean of (q̂ − q)² + "
+        "(dq̂ − dq)² over the horizon and the two states (t = 0 included), mean ± std over "
+        "test windows (SPEC §5). Paper: Table 1 (prediction columns) and the EAC ablation "
+        "table for `hyperpm_eac`.",
+        "",
+        prediction_table(metrics, PAPER_TABLE1, reference="const_s"),
+        "",
+        "## Checks against the paper",
+        "",
+    ]
+    lines += _checks(pred)
+    if notes:
+        lines += ["", "## Training notes", ""] + [f"- {n}" for n in notes]
+    lines += ["", "## Figures", ""]
+    lines += [f"![{p.stem}]({p.relative_to(out)})" for p in figures]
+    lines += ["", "## Timing", "", f"Total {payload['timing']['total_s']:.0f} s; training per "
+              "predictor: " + ", ".join(f"`{k}` {v:.0f} s"
+                                        for k, v in payload["timing"]["train_s"].items()),
+              "", "Raw numbers: `results.json`.", ""]
+    return "\n".join(lines)
+
+
+def _checks(pred: dict) -> list[str]:
+    def err(name):
+        return pred[name]["error_mean"] if name in pred else float("nan")
+
+    out = []
+    h, cl, hd = err("hyperpm"), err("const_l"), err("hd_l")
+    out.append(f"- `hyperpm` / `const_l` = {h / cl:.3f} (target ≤ 0.8; paper 0.760): "
+               + ("met" if h <= 0.8 * cl else "**not met**"))
+    out.append(f"- `hyperpm` < `hd_l`: {h:.4g} vs {hd:.4g} (paper 0.447 vs 0.626): "
+               + ("met" if h < hd else "**not met**"))
+    paper_order = ["hyperpm", "hyperpm_eac", "const_l", "res", "hd_l", "const_s", "hd_s"]
+    ours = sorted([n for n in paper_order if n in pred], key=err)
+    out.append("- paper's ordering (best first): " + " < ".join(f"`{n}`" for n in paper_order))
+    out.append("- our ordering (best first): " + " < ".join(f"`{n}`" for n in ours))
+    return out
+
+
+def load_results(out_dir: str | Path) -> dict:
+    return json.loads((Path(out_dir) / "results.json").read_text())

@@ -1,0 +1,405 @@
+"""MuJoCo pendulum with gear backlash: the simulator behind the pendulum experiments.
+
+The model follows reference §3.1 (``pendulum_backlash_sim_mujoco.py``): a motor-side "gear"
+body turned by the motor joint, and a child body carrying the link, attached to the gear by
+a hinge whose joint limit of ±``backlash_deg`` is the free play of the gears (MuJoCo's
+suggested way to model backlash). The observation is the absolute link angle and velocity,
+``q = q_motor + q_backlash`` (0 = hanging down, π = upright).
+
+Deliberate departures from the reference code (SPEC §6):
+
+- The gear decoration (hub and 20 red spheres) is visual only. In the reference it has the
+  default density and adds ≈ 0.053 kg m² of inertia and an off-axis centre of mass to the
+  motor side, which changes the dynamics. Here the motor side carries only a tiny rotor
+  inertia, :data:`MOTOR_INERTIA`, which MuJoCo needs (see its docstring).
+- The link diameter is 0.02 m (the paper's value; the reference code used 0.02 as radius).
+- The joint limit is stiffer than MuJoCo's default (:data:`BACKLASH_SOLREF`,
+  :data:`BACKLASH_SOLIMP`): with a near-massless motor side the gears meet at up to
+  ≈ 35 rad/s of relative velocity, and the default soft limit would let the link pass the
+  ±15° stop by more than its width.
+- The dataset's initial velocity is ``dq0 ~ U(-10, 10)`` instead of the constant 10 rad/s
+  of the reference's degenerate range (reference §3.2).
+
+Data generation steps one MuJoCo ``MjData`` per thread with ``mj_step(m, d, nstep=k)`` once
+per sample; MuJoCo releases the GIL while stepping, so the threads run in parallel.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import math
+import os
+
+import mujoco
+import numpy as np
+
+from hypermpc import bspline
+
+__all__ = [
+    "build_pendulum_xml",
+    "PendulumSimulator",
+    "generate_episodes",
+    "MOTOR_INERTIA",
+    "MOTOR_MASS",
+    "BACKLASH_SOLREF",
+    "BACKLASH_SOLIMP",
+    "CONTACT_FRACTION",
+    "DQ0_MAX",
+]
+
+MOTOR_INERTIA = 1e-5
+"""Rotor inertia of the motor side about the hinge, kg m², only when there is backlash.
+
+MuJoCo rejects a moving body without inertia, and the motor dof needs its own inertia: in
+free play the mass matrix ``[[I_m + I_l, I_l], [I_l, I_l]]`` is singular for ``I_m = 0``.
+The smallest value is set by the explicit RK4 step (reference §3.1 uses RK4, which treats
+joint damping explicitly): in free play the motor is a first-order system with time
+constant ``I_m / b``, and RK4 is stable only for ``b·dt / I_m < 2.79``. The 1e-9 kg m² one
+might hope for diverges at once; 1e-5 keeps ``b·dt / I_m = 0.5`` at the default b = 0.05 and
+dt = 1e-4 s (stable up to b ≈ 0.28) and is 0.012 % of the link's 0.083 kg m² about the
+pivot, so the motor side is physically negligible once the gears are in contact.
+"""
+
+MOTOR_MASS = 1e-6
+"""Mass of the motor side, kg; at the axis, so it adds no gravity torque (MuJoCo needs > 0)."""
+
+BACKLASH_SOLREF = (0.002, 1.0)
+"""``solreflimit`` of the backlash stop: time constant 2 ms (20 steps of 1e-4 s), critical damping.
+
+MuJoCo's default (0.02 s) suits the reference's heavy gear; with a near-massless motor the
+relative velocity at impact reaches ≈ 35 rad/s and the default lets the stop be passed by
+≈ 0.35 rad (more than the 0.26 rad play). With 2 ms the overshoot stays within a few %.
+"""
+
+BACKLASH_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+"""``solimplimit`` of the backlash stop: impedance close to 1 so that a sustained torque
+presses the gears only ≈ 1e-4 rad past the stop (the steady-state penetration scales with
+``1 - d`` times the motor side's unconstrained acceleration ``τ / I_m``)."""
+
+CONTACT_FRACTION = 0.98
+"""The gears are "in contact" when ``|q_backlash| > 0.98 · limit`` (reference §3.1)."""
+
+DQ0_MAX = 10.0
+"""Dataset initial velocity range ``dq0 ~ U(-DQ0_MAX, DQ0_MAX)``, rad/s (SPEC §6)."""
+
+_RK4_STABILITY_MARGIN = 2.5
+"""Largest accepted ``b·dt / I_m``; RK4's stability limit on the real axis is 2.785."""
+
+_GEAR_RADIUS = 0.2
+_N_GEAR_SPHERES = 20
+
+
+def _gear_spheres(backlash_deg: float | None) -> str:
+    # Reference §3.1: spheres at angles linspace(β + 0.2, 2π - β - 0.2, 20) rotated by -π/2,
+    # which leaves a gap around the bottom where the link hangs. Visual only (SPEC §6).
+    beta = math.radians(backlash_deg or 0.0)
+    angles = np.linspace(beta + 0.2, 2 * math.pi - beta - 0.2, _N_GEAR_SPHERES) - math.pi / 2
+    return "\n".join(
+        f'      <geom name="gear_tooth_{i}" type="sphere" size="0.025" '
+        f'pos="{_GEAR_RADIUS * math.cos(a):.9f} 0 {_GEAR_RADIUS * math.sin(a):.9f}" '
+        f'rgba="1 0 0 1" mass="0" contype="0" conaffinity="0" group="1"/>'
+        for i, a in enumerate(angles)
+    )
+
+
+def _check_positive(name: str, value: float, allow_zero: bool = False) -> None:
+    ok = value >= 0 if allow_zero else value > 0
+    if not (math.isfinite(value) and ok):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
+
+
+def build_pendulum_xml(backlash_deg: float | None = 15.0, timestep: float = 1e-4,
+                       mass: float = 1.0, length: float = 0.5, diameter: float = 0.02,
+                       damping: float = 0.05, frictionloss: float = 0.0) -> str:
+    """MJCF text of the pendulum with backlash (reference §3.1, SPEC §6).
+
+    Args:
+        backlash_deg: free play on each side of the link, degrees (the joint range is
+            ``±backlash_deg``, i.e. twice that in total); ``None`` attaches the link
+            rigidly to the motor (no backlash joint).
+        timestep: physics step of the RK4 integrator, s (1e-4 default, 1e-5 also works).
+        mass: link mass ``m``, kg.
+        length: link length ``l``, m (a cylinder from the axis straight down at q = 0).
+        diameter: link diameter, m.
+        damping: viscous friction ``b`` of the motor joint, N m s/rad.
+        frictionloss: dry friction ``f`` of the motor joint, N m.
+
+    Returns:
+        The MJCF XML string, with joints ``motor`` (and ``backlash``) and actuator ``motor``.
+
+    Raises:
+        ValueError: for a non-positive size, mass or step, or when ``damping·timestep`` is
+            too large for RK4 on the motor's rotor inertia (reduce the timestep).
+    """
+    _check_positive("timestep", timestep)
+    _check_positive("mass", mass)
+    _check_positive("length", length)
+    _check_positive("diameter", diameter)
+    _check_positive("damping", damping, allow_zero=True)
+    _check_positive("frictionloss", frictionloss, allow_zero=True)
+    if backlash_deg is not None:
+        _check_positive("backlash_deg", backlash_deg)
+        if backlash_deg >= 180.0:
+            raise ValueError(f"backlash_deg must be < 180 degrees, got {backlash_deg!r}")
+        if damping * timestep / MOTOR_INERTIA > _RK4_STABILITY_MARGIN:
+            raise ValueError(
+                f"timestep {timestep:g} s is too long for damping {damping:g} N m s/rad: "
+                f"the motor side's time constant I_m/b = {MOTOR_INERTIA / damping:.3g} s "
+                f"makes RK4 unstable; use timestep <= "
+                f"{_RK4_STABILITY_MARGIN * MOTOR_INERTIA / damping:.3g} s")
+
+    link_geom = (
+        f'<geom name="link" type="cylinder" fromto="0 0 0 0 0 {-length!r}" '
+        f'size="{diameter / 2!r}" mass="{mass!r}" rgba="0 1 0 1" contype="0" conaffinity="0"/>')
+    if backlash_deg is None:
+        # Without backlash the link is welded to the motor body, which then has the link's
+        # inertia, so no motor-side inertia is needed.
+        motor_inertial = ""
+        link_body = f'<body name="link_body">\n        {link_geom}\n      </body>'
+    else:
+        motor_inertial = (f'<inertial pos="0 0 0" mass="{MOTOR_MASS!r}" diaginertia='
+                          f'"{MOTOR_INERTIA!r} {MOTOR_INERTIA!r} {MOTOR_INERTIA!r}"/>')
+        solref = " ".join(repr(v) for v in BACKLASH_SOLREF)
+        solimp = " ".join(repr(v) for v in BACKLASH_SOLIMP)
+        link_body = (
+            '<body name="link_body">\n'
+            f'        <joint name="backlash" limited="true" '
+            f'range="{-backlash_deg!r} {backlash_deg!r}" armature="0" damping="0" '
+            f'solreflimit="{solref}" solimplimit="{solimp}"/>\n'
+            f'        {link_geom}\n'
+            '      </body>')
+
+    # Collision detection is off: nothing can touch (all geoms have contype 0); the backlash
+    # stop is a joint limit, which the "contact" flag does not affect.
+    return f"""<mujoco model="pendulum_backlash">
+  <compiler angle="degree" inertiafromgeom="auto"/>
+  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 -9.81">
+    <flag contact="disable"/>
+  </option>
+  <default>
+    <joint type="hinge" axis="0 -1 0"/>
+  </default>
+  <worldbody>
+    <light pos="0 -2 2" dir="0 1 -1"/>
+    <camera name="fixed" pos="0 -2 0.2" xyaxes="1 0 0 0 0 1"/>
+    <body name="gear" pos="0 0 0.2">
+      {motor_inertial}
+      <joint name="motor" damping="{damping!r}" armature="0" frictionloss="{frictionloss!r}"/>
+      <geom name="hub" type="cylinder" fromto="0 -0.03 0 0 0.03 0" size="0.04"
+            rgba="0.5 0.5 0.5 1" mass="0" contype="0" conaffinity="0" group="1"/>
+{_gear_spheres(backlash_deg)}
+      {link_body}
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="motor" joint="motor" gear="1"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def _substeps(sample_time: float, timestep: float) -> int:
+    _check_positive("sample_time", sample_time)
+    _check_positive("timestep", timestep)
+    k = round(sample_time / timestep)
+    if k < 1 or abs(k * timestep - sample_time) > 1e-9 * sample_time:
+        raise ValueError(f"sample_time {sample_time!r} s must be an integer multiple of the "
+                         f"physics timestep {timestep!r} s")
+    return k
+
+
+class PendulumSimulator:
+    """Pendulum with backlash stepped at the sample time, torque held within each sample.
+
+    Args:
+        backlash_deg: free play on each side, degrees; ``None`` for no backlash.
+        timestep: physics step, s.
+        sample_time: control/observation period, s (an integer multiple of ``timestep``).
+        **physics: further keyword arguments of :func:`build_pendulum_xml` (``mass``,
+            ``length``, ``diameter``, ``damping``, ``frictionloss``).
+    """
+
+    def __init__(self, backlash_deg: float | None = 15.0, timestep: float = 1e-4,
+                 sample_time: float = 0.01, **physics: float) -> None:
+        self.backlash_deg = backlash_deg
+        self.sample_time = sample_time
+        self.substeps = _substeps(sample_time, timestep)
+        self.model = mujoco.MjModel.from_xml_string(
+            build_pendulum_xml(backlash_deg, timestep, **physics))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        motor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "motor")
+        self._motor_qpos = int(m.jnt_qposadr[motor])
+        self._motor_dof = int(m.jnt_dofadr[motor])
+        self._actuator = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "motor")
+        if backlash_deg is None:
+            self._backlash_qpos = self._backlash_dof = None
+            self.backlash_limit = 0.0
+        else:
+            bl = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "backlash")
+            self._backlash_qpos = int(m.jnt_qposadr[bl])
+            self._backlash_dof = int(m.jnt_dofadr[bl])
+            self.backlash_limit = float(m.jnt_range[bl, 1])  # rad after compilation
+        self._bad_qacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        self.reset(0.0, 0.0)
+
+    def reset(self, q: float, dq: float) -> np.ndarray:
+        """Put the motor at angle ``q`` (rad) and velocity ``dq`` (rad/s), gears centred.
+
+        The backlash joint and the torque are set to 0 (reference §3.1 ``set_state``), so
+        the link starts at the motor angle in the middle of the free play.
+
+        Returns:
+            The observation ``[q, dq]``, shape ``[2]``.
+        """
+        if not (math.isfinite(q) and math.isfinite(dq)):
+            raise ValueError(f"initial state must be finite, got q={q!r}, dq={dq!r}")
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self._motor_qpos] = q
+        self.data.qvel[self._motor_dof] = dq
+        mujoco.mj_forward(self.model, self.data)
+        return self.observation
+
+    def step(self, tau: float) -> np.ndarray:
+        """Apply motor torque ``tau`` (N m) for one sample time and return ``[q, dq]``.
+
+        Raises:
+            ValueError: for a non-finite torque.
+            RuntimeError: if MuJoCo flags the simulation as unstable (it would otherwise
+                silently reset the state).
+        """
+        if not math.isfinite(tau):
+            raise ValueError(f"torque must be finite, got {tau!r}")
+        self.data.ctrl[self._actuator] = tau
+        # One call per sample: MuJoCo loops over the substeps in C and releases the GIL.
+        mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+        if self.data.warning[self._bad_qacc].number:
+            raise RuntimeError(
+                f"MuJoCo pendulum became unstable at t = {self.data.time:.4f} s "
+                f"(torque {tau!r} N m); use a smaller timestep")
+        return self.observation
+
+    @property
+    def observation(self) -> np.ndarray:
+        """Absolute link angle and velocity ``[q, dq]`` (rad, rad/s), shape ``[2]``."""
+        return np.array([self.data.qpos[self._motor_qpos] + self.backlash_angle,
+                         self.data.qvel[self._motor_dof] + self.backlash_velocity])
+
+    @property
+    def backlash_angle(self) -> float:
+        """Link angle relative to the motor, rad (0 without backlash)."""
+        if self._backlash_qpos is None:
+            return 0.0
+        return float(self.data.qpos[self._backlash_qpos])
+
+    @property
+    def backlash_velocity(self) -> float:
+        """Link velocity relative to the motor, rad/s (0 without backlash)."""
+        if self._backlash_dof is None:
+            return 0.0
+        return float(self.data.qvel[self._backlash_dof])
+
+    @property
+    def in_contact(self) -> bool:
+        """Whether the gears touch (|q_backlash| > 0.98·limit); always True without backlash."""
+        if self._backlash_qpos is None:
+            return True
+        return abs(self.backlash_angle) > CONTACT_FRACTION * self.backlash_limit
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the last reset, s."""
+        return float(self.data.time)
+
+
+def _simulate_episodes(episodes: np.ndarray, tau: np.ndarray, q0: np.ndarray,
+                       dq0: np.ndarray, out: dict[str, np.ndarray], backlash_deg: float | None,
+                       timestep: float, sample_time: float) -> None:
+    # One simulator (own MjModel and MjData) per worker thread; rows of ``out`` written by
+    # different threads never overlap. mj_resetData in reset() clears the solver warm start,
+    # so an episode does not depend on which thread ran it or on what ran before.
+    sim = PendulumSimulator(backlash_deg, timestep, sample_time)
+    n_samples = tau.shape[1]
+    for e in episodes:
+        obs = sim.reset(float(q0[e]), float(dq0[e]))
+        for i in range(n_samples):
+            out["q"][e, i], out["dq"][e, i] = obs
+            out["backlash"][e, i] = sim.backlash_angle
+            out["dbacklash"][e, i] = sim.backlash_velocity
+            out["contact"][e, i] = sim.in_contact
+            if i + 1 < n_samples:  # row i's control acts during [t_i, t_{i+1}) (ref §3.2)
+                obs = sim.step(float(tau[e, i]))
+
+
+def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 15.0,
+                      episode_s: float = 10.0, sample_time: float = 0.01,
+                      timestep: float = 1e-4, n_control_points: int = 15, u_max: float = 1.0,
+                      n_threads: int | None = None) -> dict[str, np.ndarray]:
+    """Simulate episodes under random B-spline torques (reference §3.2, SPEC §6).
+
+    Per episode: ``n_control_points`` control points ~ U(-u_max, u_max) with the first and
+    last set to 0, evaluated as a degree-4 clamped B-spline at ``T`` uniform points, times 2,
+    clipped to ``[-u_max, u_max]`` (the paper's "control points ~ U[-2, 2], clipped to
+    [-1, 1]"); initial motor state ``q0 ~ U(-π, π)``, ``dq0 ~ U(-10, 10)``, gears centred.
+    All random numbers are drawn up front from ``np.random.default_rng(seed)`` (control
+    points ``[E, n]``, then ``q0 [E]``, then ``dq0 [E]``), so the result does not depend on
+    ``n_threads``.
+
+    Args:
+        n_episodes: number of episodes ``E`` (>= 1).
+        seed: seed of the random generator.
+        backlash_deg: free play on each side, degrees; ``None`` for no backlash.
+        episode_s: episode duration, s; ``T = round(episode_s / sample_time)`` samples.
+        sample_time: sample period, s.
+        timestep: physics step, s.
+        n_control_points: control points of the torque spline.
+        u_max: torque limit, N m.
+        n_threads: worker threads; default ``os.cpu_count()``.
+
+    Returns:
+        ``t [T]`` = ``arange(T) * sample_time`` (s), and float64 ``[E, T]`` arrays ``q``
+        (rad, unwrapped absolute link angle, 0 down), ``dq`` (rad/s), ``tau`` (N m, applied
+        during ``[t_i, t_{i+1})``), ``backlash`` (rad), ``dbacklash`` (rad/s) and
+        ``contact`` (1.0 when the gears touch). Row ``i`` is the state at ``t_i``.
+    """
+    if int(n_episodes) != n_episodes or n_episodes < 1:
+        raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
+    _check_positive("episode_s", episode_s)
+    _check_positive("u_max", u_max)
+    if int(n_control_points) != n_control_points or n_control_points < 2:
+        raise ValueError(f"n_control_points must be an integer >= 2, got {n_control_points!r}")
+    n_samples = round(episode_s / sample_time)
+    if n_samples < 2:
+        raise ValueError(f"episode_s {episode_s!r} s must span at least 2 samples of "
+                         f"{sample_time!r} s")
+    _substeps(sample_time, timestep)
+    build_pendulum_xml(backlash_deg, timestep)  # validate before starting threads
+    n_threads = (os.cpu_count() or 1) if n_threads is None else n_threads
+    if int(n_threads) != n_threads or n_threads < 1:
+        raise ValueError(f"n_threads must be an integer >= 1, got {n_threads!r}")
+    n_episodes, n_threads = int(n_episodes), min(int(n_threads), int(n_episodes))
+
+    rng = np.random.default_rng(seed)
+    control_points = rng.uniform(-u_max, u_max, size=(n_episodes, int(n_control_points)))
+    control_points[:, 0] = control_points[:, -1] = 0.0  # the torque starts and ends at 0
+    q0 = rng.uniform(-math.pi, math.pi, size=n_episodes)
+    dq0 = rng.uniform(-DQ0_MAX, DQ0_MAX, size=n_episodes)
+    spline = bspline.evaluate(control_points.T, np.linspace(0.0, 1.0, n_samples))  # [T, E]
+    tau = np.clip(2.0 * spline.T, -u_max, u_max)
+
+    out = {k: np.empty((n_episodes, n_samples))
+           for k in ("q", "dq", "backlash", "dbacklash", "contact")}
+    args = (tau, q0, dq0, out, backlash_deg, timestep, sample_time)
+    episodes = np.arange(n_episodes)
+    if n_threads == 1:
+        _simulate_episodes(episodes, *args)
+    else:
+        with concurrent.futures.ThreadPoolExecutor(n_threads) as pool:
+            futures = [pool.submit(_simulate_episodes, episodes[w::n_threads], *args)
+                       for w in range(n_threads)]
+            for future in futures:
+                future.result()  # re-raise a worker's error here
+    return {"t": np.arange(n_samples) * sample_time, "q": out["q"], "dq": out["dq"],
+            "tau": tau, "backlash": out["backlash"], "dbacklash": out["dbacklash"],
+            "contact": out["contact"]}

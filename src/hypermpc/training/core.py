@@ -1,0 +1,163 @@
+"""Pure training and prediction functions: rollouts of predicted parameter trajectories,
+the weighted long-horizon error, and the jitted training step.
+
+Shapes: ``B`` windows, ``T_o`` history samples, ``H`` horizon samples (states including the
+initial one), ``K = H - 1`` RK4 steps, ``n`` control points, ``P`` parameters.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from hypermpc.bspline import basis_matrix
+from hypermpc.integrate import rollout
+from hypermpc.predictors import Predictor, trainable_filter
+
+__all__ = [
+    "Batch",
+    "parameter_basis",
+    "predict_batch",
+    "window_errors",
+    "make_optimizer",
+    "make_train_step",
+    "make_eval_fn",
+    "partition",
+]
+
+
+class Batch(NamedTuple):
+    """A mini-batch of windows (float32 on device)."""
+
+    history_states: jax.Array  # [B, T_o, nx]
+    history_controls: jax.Array  # [B, T_o, nu]
+    controls: jax.Array  # [B, H, nu]
+    states: jax.Array  # [B, H, nx]; states[:, 0] is the rollout's initial state
+
+    def take(self, idx) -> Batch:
+        return Batch(*(a[idx] for a in self))
+
+
+def parameter_basis(n_control_points: int, n_steps: int) -> np.ndarray:
+    """Basis ``[2K + 1, n]`` sampling a parameter spline at the rollout's half steps."""
+    return basis_matrix(n_control_points, np.linspace(0.0, 1.0, 2 * n_steps + 1))
+
+
+def predict_batch(predictor: Predictor, batch: Batch, basis: jax.Array, dt: float,
+                  n_steps: int, *, key: jax.Array | None = None, training: bool = False,
+                  unroll: int = 1):
+    """Predict states over ``n_steps`` RK4 steps for every window of a batch.
+
+    Args:
+        predictor: any predictor.
+        batch: windows.
+        basis: ``[2K_full + 1, n]`` half-step basis over the full horizon; the first
+            ``2·n_steps + 1`` rows are used (single-step training uses ``n_steps = 1``).
+        dt: sample time (s).
+        n_steps: number of RK4 steps to roll out.
+        key: PRNG key (training noise).
+        training: enables training-only behaviour (σ_robust noise).
+
+    Returns:
+        ``(states [B, n_steps + 1, nx], deviation [B, n, P], theta_half [B, 2n_steps+1, P])``.
+    """
+    n_batch = batch.states.shape[0]
+    keys = (jax.random.split(key, n_batch) if key is not None
+            else jnp.zeros((n_batch, 2), jnp.uint32))
+    f = predictor.model.f_jax
+    rows = basis[: 2 * n_steps + 1]
+
+    def one(hs, hc, pc, x0, k):
+        cp, dev = predictor(hs, hc, pc, key=k if key is not None else None, training=training)
+        theta_half = rows @ cp
+        return rollout(f, x0, pc, theta_half, dt, unroll=unroll), dev, theta_half
+
+    return jax.vmap(one)(batch.history_states, batch.history_controls, batch.controls,
+                         batch.states[:, 0], keys)
+
+
+def window_errors(predicted: jax.Array, target: jax.Array, weights: jax.Array) -> jax.Array:
+    """The paper's per-window error: ``mean_{t, s} w_s (x̂ - x)²`` (t = 0 included).
+
+    Args:
+        predicted, target: ``[B, T, nx]``.
+        weights: ``[nx]`` state weights (zero-weight states still count in the mean).
+
+    Returns:
+        ``[B]``.
+    """
+    return jnp.mean(weights * (predicted - target) ** 2, axis=(1, 2))
+
+
+def make_optimizer(lr: float, weight_decay: float, clip: float, clip_mode: str
+                   ) -> optax.GradientTransformation:
+    """AdamW with gradient clipping (global norm, or by value as the paper words it).
+
+    Weight decay applies to weight matrices only (arrays with ndim >= 2), not to biases or
+    to the parameter vectors θ (unlike the reference code, which also decays log θ).
+    """
+    if clip_mode == "global_norm":
+        clipper = optax.clip_by_global_norm(clip)
+    elif clip_mode == "value":
+        clipper = optax.clip(clip)
+    elif clip_mode == "none":
+        clipper = optax.identity()
+    else:
+        raise ValueError(f"clip_mode must be 'global_norm', 'value' or 'none', got {clip_mode!r}")
+    decay_mask = lambda params: jax.tree_util.tree_map(  # noqa: E731
+        lambda p: p is not None and getattr(p, "ndim", 0) >= 2, params)
+    return optax.chain(clipper, optax.adamw(lr, weight_decay=weight_decay, mask=decay_mask))
+
+
+def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarray, dt: float,
+                    n_steps: int, weights: np.ndarray, n_reg: float, unroll: int = 1):
+    """The jitted step ``(params, static, opt_state, batch, key) -> (params, opt_state, metrics)``.
+
+    ``params``/``static`` are the two halves of ``eqx.partition(predictor,
+    trainable_filter(predictor))``. The loss is the weighted MSE over the first
+    ``n_steps + 1`` states plus ``n_reg · mean|deviation|`` (reference §2.3).
+    """
+    basis = jnp.asarray(basis, jnp.float32)
+    weights = jnp.asarray(weights, jnp.float32)
+
+    def loss_fn(params, static, batch, key):
+        predictor = eqx.combine(params, static)
+        pred, dev, _ = predict_batch(predictor, batch, basis, dt, n_steps, key=key,
+                                     training=True, unroll=unroll)
+        mse = jnp.mean(window_errors(pred, batch.states[:, : n_steps + 1], weights))
+        reg = n_reg * jnp.mean(jnp.abs(dev))
+        return mse + reg, (mse, reg)
+
+    @eqx.filter_jit
+    def step(params, static, opt_state, batch, key):
+        (loss, (mse, reg)), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(
+            params, static, batch, key)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        params = eqx.apply_updates(params, updates)
+        return params, opt_state, {"loss": loss, "mse": mse, "reg": reg,
+                                   "grad_norm": optax.global_norm(grads)}
+
+    return step
+
+
+def make_eval_fn(*, basis: np.ndarray, dt: float, n_steps: int, weights: np.ndarray):
+    """Jitted ``(predictor, batch) -> (window errors [B], states [B, H, nx], theta_half)``."""
+    basis = jnp.asarray(basis, jnp.float32)
+    weights = jnp.asarray(weights, jnp.float32)
+
+    @eqx.filter_jit
+    def evaluate(predictor, batch):
+        pred, _, theta_half = predict_batch(predictor, batch, basis, dt, n_steps)
+        return window_errors(pred, batch.states[:, : n_steps + 1], weights), pred, theta_half
+
+    return evaluate
+
+
+def partition(predictor: Predictor):
+    """Split a predictor into trainable arrays and the rest."""
+    return eqx.partition(predictor, trainable_filter(predictor))
