@@ -44,17 +44,18 @@ def test_model_structure_decoration_is_massless():
 
 
 def test_small_oscillation_period_of_uniform_rod():
-    # Without backlash or damping the link is a uniform rod pivoting at its end:
-    # T = 2π sqrt(2l / (3g)). The rod's radius (r²/4 vs l²/3: +0.015 %) and the 0.05 rad
-    # amplitude (+θ²/16 = 0.016 %) shift the period by far less than the 0.2 % tolerance.
+    # Without backlash or damping the link is a uniform rod pivoting at its end, turning
+    # with the motor's rotor: T = 2π sqrt((m l²/3 + I_m) / (m g l / 2)). The rod's radius
+    # (r²/4 vs l²/3: +0.015 %) and the 0.05 rad amplitude (+θ²/16 = 0.016 %) shift the
+    # period by far less than the 0.2 % tolerance.
     sim = PendulumSimulator(backlash_deg=None, damping=0.0, sample_time=0.001)
     sim.reset(0.05, 0.0)
-    n = 4000
+    n = 6000
     q = np.array([sim.step(0.0)[0] for _ in range(n)])
     t = (np.arange(n) + 1) * sim.sample_time
     periods = np.diff(_crossing_times(t, q))
     assert len(periods) >= 2
-    expected = 2 * math.pi * math.sqrt(2 * 0.5 / (3 * GRAVITY))
+    expected = 2 * math.pi * math.sqrt((0.5**2 / 3 + MOTOR_INERTIA) / (GRAVITY * 0.5 / 2))
     np.testing.assert_allclose(periods, expected, rtol=2e-3)
     # Energy is conserved without damping: the amplitude stays at 0.05 rad.
     assert np.max(np.abs(q)) == pytest.approx(0.05, rel=1e-3)
@@ -95,8 +96,8 @@ def test_torque_does_not_reach_link_in_free_play():
     rigid = PendulumSimulator(backlash_deg=None)
     rigid.reset(0.0, 0.0)
     _, dq_rigid = rigid.step(0.1)
-    # Rigid link from rest: dq ≈ τ Δt / I with I = m l² / 3 (damping, gravity: < 0.5 %).
-    assert dq_rigid == pytest.approx(0.1 * 0.01 / (0.5**2 / 3), rel=1e-2)
+    # Rigid link from rest: dq ≈ τ Δt / I with I = m l² / 3 + I_m (damping, gravity: < 0.5 %).
+    assert dq_rigid == pytest.approx(0.1 * 0.01 / (0.5**2 / 3 + MOTOR_INERTIA), rel=1e-2)
 
 
 def test_generate_episodes_deterministic_and_thread_independent():
@@ -149,10 +150,9 @@ def test_generate_episodes_rows_match_the_simulator_and_spline():
 
 def test_timestep_1e5_matches_1e4():
     # RK4 is 4th order between contact events; the joint limit switching on inside a step
-    # adds a first-order error per impact. Over 0.5 s with ~10 impacts and reversals the
-    # two steps differ by ~1e-6 rad in q and ~2e-4 rad/s in dq (measured); 10× that bounds
-    # integration error while an unresolved stiff mode (motor I/b = 0.2 ms, stop 2 ms)
-    # would give errors of order 1 rad/s.
+    # adds a first-order error per impact. Over 0.5 s with several impacts the two steps
+    # differ by ~2e-4 rad in q (measured); 5× that bounds the integration error, while an
+    # unresolved stiff stop (2 ms) would give errors of order 0.1 rad.
     def trajectory(timestep: float) -> np.ndarray:
         sim = PendulumSimulator(timestep=timestep)
         sim.reset(0.3, 4.0)
@@ -163,8 +163,8 @@ def test_timestep_1e5_matches_1e4():
         return np.array(rows)
 
     coarse, fine = trajectory(1e-4), trajectory(1e-5)
-    np.testing.assert_allclose(coarse[:, 0], fine[:, 0], rtol=0, atol=1e-5)
-    np.testing.assert_allclose(coarse[:, 1], fine[:, 1], rtol=0, atol=2e-3)
+    np.testing.assert_allclose(coarse[:, 0], fine[:, 0], rtol=0, atol=1e-3)
+    np.testing.assert_allclose(coarse[:, 1], fine[:, 1], rtol=0, atol=3e-2)
     np.testing.assert_allclose(coarse[:, 2], fine[:, 2], rtol=0, atol=3e-3)
 
 
@@ -188,7 +188,7 @@ def test_bad_arguments_are_rejected_with_a_reason():
     with pytest.raises(ValueError, match="integer multiple"):
         PendulumSimulator(timestep=1e-4, sample_time=0.01005)
     with pytest.raises(ValueError, match="too long for damping"):
-        build_pendulum_xml(timestep=1e-3)
+        build_pendulum_xml(timestep=1e-3, motor_inertia=1e-5)
     with pytest.raises(ValueError, match="n_episodes"):
         generate_episodes(0, seed=0)
     with pytest.raises(ValueError, match="torque must be finite"):

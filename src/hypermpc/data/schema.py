@@ -30,12 +30,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import tomllib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from hypermpc._io import atomic_write
 
 if TYPE_CHECKING:
     from hypermpc.models import DynamicsModel
@@ -400,22 +401,3 @@ def find_schema_file(path: str | os.PathLike[str]) -> Path:
     if not p.is_file():
         raise DataError(f"schema file or dataset folder '{p}' does not exist")
     return p
-
-
-def atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
-    """Write a file atomically: ``write(tmp)`` into a temp file next to it, then rename.
-
-    Args:
-        path: final file path (its folder must exist).
-        write: callable writing the content to the given temporary path.
-    """
-    path = Path(path)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

@@ -94,13 +94,22 @@ def window_errors(predicted: jax.Array, target: jax.Array, weights: jax.Array) -
     return jnp.mean(weights * (predicted - target) ** 2, axis=(1, 2))
 
 
-def make_optimizer(lr: float, weight_decay: float, clip: float, clip_mode: str
-                   ) -> optax.GradientTransformation:
+def make_optimizer(lr: float, weight_decay: float, clip: float, clip_mode: str,
+                   schedule: str = "constant", total_steps: int | None = None,
+                   final_lr_fraction: float = 0.02) -> optax.GradientTransformation:
     """AdamW with gradient clipping (global norm, or by value as the paper words it).
 
     Weight decay applies to weight matrices only (arrays with ndim >= 2), not to biases or
     to the parameter vectors θ (unlike the reference code, which also decays log θ).
+    ``schedule="cosine"`` decays the learning rate from ``lr`` to
+    ``final_lr_fraction · lr`` over ``total_steps`` (used by the short presets).
     """
+    if schedule == "cosine":
+        if not total_steps:
+            raise ValueError("a cosine schedule needs total_steps")
+        lr = optax.cosine_decay_schedule(lr, total_steps, alpha=final_lr_fraction)
+    elif schedule != "constant":
+        raise ValueError(f"schedule must be 'constant' or 'cosine', got {schedule!r}")
     if clip_mode == "global_norm":
         clipper = optax.clip_by_global_norm(clip)
     elif clip_mode == "value":
@@ -112,6 +121,11 @@ def make_optimizer(lr: float, weight_decay: float, clip: float, clip_mode: str
     decay_mask = lambda params: jax.tree_util.tree_map(  # noqa: E731
         lambda p: p is not None and getattr(p, "ndim", 0) >= 2, params)
     return optax.chain(clipper, optax.adamw(lr, weight_decay=weight_decay, mask=decay_mask))
+
+
+def _global_norm(tree) -> jax.Array:
+    leaves = jax.tree_util.tree_leaves(tree)
+    return jnp.sqrt(sum(jnp.sum(jnp.square(leaf)) for leaf in leaves))
 
 
 def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarray, dt: float,
@@ -140,7 +154,7 @@ def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarra
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = eqx.apply_updates(params, updates)
         return params, opt_state, {"loss": loss, "mse": mse, "reg": reg,
-                                   "grad_norm": optax.global_norm(grads)}
+                                   "grad_norm": _global_norm(grads)}
 
     return step
 

@@ -48,6 +48,7 @@ class TrainConfig:
         clip_mode: ``"global_norm"`` (default), ``"value"`` (as the paper words it), ``"none"``.
         steps_per_epoch: cap on mini-batches per epoch (None: all windows).
         val_batch: windows per validation batch.
+        lr_schedule: ``"constant"`` (the paper) or ``"cosine"`` decay over all steps.
         seed: seed of initialisation, shuffling and noise.
         time_budget_s: stop after the epoch that exceeds this wall time (None: no limit).
     """
@@ -59,6 +60,7 @@ class TrainConfig:
     clip_mode: str = "global_norm"
     steps_per_epoch: int | None = None
     val_batch: int = 256
+    lr_schedule: str = "constant"
     seed: int = 0
     time_budget_s: float | None = None
 
@@ -143,18 +145,19 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
     horizon = train.states.shape[1]
     n_steps = 1 if spec.mode == "single" else horizon - 1
     basis = parameter_basis(predictor.n_control_points, horizon - 1)
-    optimizer = make_optimizer(config.lr, config.weight_decay, config.clip, config.clip_mode)
-    step = make_train_step(optimizer, basis=basis, dt=dt, n_steps=n_steps, weights=weights,
-                           n_reg=spec.n_reg)
-    eval_fn = make_eval_fn(basis=parameter_basis(predictor.n_control_points,
-                                                 val.states.shape[1] - 1),
-                           dt=dt, n_steps=val.states.shape[1] - 1, weights=weights)
     train_data, val_data = to_batch(train), to_batch(val)
     n_train = len(train)
     batch_size = min(spec.batch_size, n_train)
     steps = n_train // batch_size  # drop the last partial batch (fixed shapes, one compile)
     if config.steps_per_epoch is not None:
         steps = min(steps, config.steps_per_epoch)
+    optimizer = make_optimizer(config.lr, config.weight_decay, config.clip, config.clip_mode,
+                               config.lr_schedule, total_steps=steps * config.epochs)
+    step = make_train_step(optimizer, basis=basis, dt=dt, n_steps=n_steps, weights=weights,
+                           n_reg=spec.n_reg)
+    eval_fn = make_eval_fn(basis=parameter_basis(predictor.n_control_points,
+                                                 val.states.shape[1] - 1),
+                           dt=dt, n_steps=val.states.shape[1] - 1, weights=weights)
 
     params, static = partition(predictor)
     opt_state = optimizer.init(params)

@@ -9,14 +9,13 @@ suggested way to model backlash). The observation is the absolute link angle and
 Deliberate departures from the reference code (SPEC §6):
 
 - The gear decoration (hub and 20 red spheres) is visual only. In the reference it has the
-  default density and adds ≈ 0.053 kg m² of inertia and an off-axis centre of mass to the
-  motor side, which changes the dynamics. Here the motor side carries only a tiny rotor
-  inertia, :data:`MOTOR_INERTIA`, which MuJoCo needs (see its docstring).
+  default density and gives the motor side ≈ 0.053 kg m² of inertia with an off-axis
+  centre of mass, i.e. a gravity torque on the gear. Here the motor side has that inertia
+  as an on-axis rotor, :data:`MOTOR_INERTIA` (see its docstring), and no gravity torque.
 - The link diameter is 0.02 m (the paper's value; the reference code used 0.02 as radius).
 - The joint limit is stiffer than MuJoCo's default (:data:`BACKLASH_SOLREF`,
-  :data:`BACKLASH_SOLIMP`): with a near-massless motor side the gears meet at up to
-  ≈ 35 rad/s of relative velocity, and the default soft limit would let the link pass the
-  ±15° stop by more than its width.
+  :data:`BACKLASH_SOLIMP`), so the link does not pass the ±15° stop noticeably (the
+  reference's soft limit let it reach ≈ 18°).
 - The dataset's initial velocity is ``dq0 ~ U(-10, 10)`` instead of the constant 10 rad/s
   of the reference's degenerate range (reference §3.2).
 
@@ -47,18 +46,17 @@ __all__ = [
     "DQ0_MAX",
 ]
 
-MOTOR_INERTIA = 1e-5
-"""Rotor inertia of the motor side about the hinge, kg m², only when there is backlash.
+MOTOR_INERTIA = 0.053
+"""Rotor inertia of the motor side (motor + gear) about the hinge, kg m².
 
-MuJoCo rejects a moving body without inertia, and the motor dof needs its own inertia: in
-free play the mass matrix ``[[I_m + I_l, I_l], [I_l, I_l]]`` is singular for ``I_m = 0``.
-The smallest value is set by the explicit RK4 step (reference §3.1 uses RK4, which treats
-joint damping explicitly): in free play the motor is a first-order system with time
-constant ``I_m / b``, and RK4 is stable only for ``b·dt / I_m < 2.79``. The 1e-9 kg m² one
-might hope for diverges at once; 1e-5 keeps ``b·dt / I_m = 0.5`` at the default b = 0.05 and
-dt = 1e-4 s (stable up to b ≈ 0.28) and is 0.012 % of the link's 0.083 kg m² about the
-pivot, so the motor side is physically negligible once the gears are in contact.
-"""
+The gear *decoration* is massless (SPEC §6), but a geared motor is not: its rotor and gear
+inertia is what makes the free play last. A massless motor side would cross the 30° of
+play in 2–3 samples (the motor spins up at ``τ / I_m``), so backlash would barely show at
+100 Hz. The default is the motor-side inertia the reference's simulator effectively had
+(≈ 0.053 kg m², reference §3.1, from its gear geoms' default density), placed on the axis,
+i.e. without that model's accidental off-axis centre of mass and its gravity torque. Pass
+``motor_inertia`` to study other values; it must be large enough for explicit RK4
+(``b·dt / I_m < 2.5``)."""
 
 MOTOR_MASS = 1e-6
 """Mass of the motor side, kg; at the axis, so it adds no gravity torque (MuJoCo needs > 0)."""
@@ -66,10 +64,9 @@ MOTOR_MASS = 1e-6
 BACKLASH_SOLREF = (0.002, 1.0)
 """``solreflimit`` of the backlash stop: time constant 2 ms (20 steps of 1e-4 s), critical damping.
 
-MuJoCo's default (0.02 s) suits the reference's heavy gear; with a near-massless motor the
-relative velocity at impact reaches ≈ 35 rad/s and the default lets the stop be passed by
-≈ 0.35 rad (more than the 0.26 rad play). With 2 ms the overshoot stays within a few %.
-"""
+MuJoCo's default (0.02 s) lets the gears pass the stop by a few degrees when they meet at
+speed (the reference's data reach ≈ 18° for the ±15° play); 2 ms keeps the overshoot
+within a few %, so the play is the ±15° of SPEC §6."""
 
 BACKLASH_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 """``solimplimit`` of the backlash stop: impedance close to 1 so that a sustained torque
@@ -111,7 +108,8 @@ def _check_positive(name: str, value: float, allow_zero: bool = False) -> None:
 
 def build_pendulum_xml(backlash_deg: float | None = 15.0, timestep: float = 1e-4,
                        mass: float = 1.0, length: float = 0.5, diameter: float = 0.02,
-                       damping: float = 0.05, frictionloss: float = 0.0) -> str:
+                       damping: float = 0.05, frictionloss: float = 0.0,
+                       motor_inertia: float = MOTOR_INERTIA) -> str:
     """MJCF text of the pendulum with backlash (reference §3.1, SPEC §6).
 
     Args:
@@ -124,6 +122,8 @@ def build_pendulum_xml(backlash_deg: float | None = 15.0, timestep: float = 1e-4
         diameter: link diameter, m.
         damping: viscous friction ``b`` of the motor joint, N m s/rad.
         frictionloss: dry friction ``f`` of the motor joint, N m.
+        motor_inertia: rotor inertia of the motor side about the hinge, kg m² (also
+            present without backlash, where motor and link turn together).
 
     Returns:
         The MJCF XML string, with joints ``motor`` (and ``backlash``) and actuator ``motor``.
@@ -138,28 +138,29 @@ def build_pendulum_xml(backlash_deg: float | None = 15.0, timestep: float = 1e-4
     _check_positive("diameter", diameter)
     _check_positive("damping", damping, allow_zero=True)
     _check_positive("frictionloss", frictionloss, allow_zero=True)
+    _check_positive("motor_inertia", motor_inertia)
     if backlash_deg is not None:
         _check_positive("backlash_deg", backlash_deg)
         if backlash_deg >= 180.0:
             raise ValueError(f"backlash_deg must be < 180 degrees, got {backlash_deg!r}")
-        if damping * timestep / MOTOR_INERTIA > _RK4_STABILITY_MARGIN:
+        if damping * timestep / motor_inertia > _RK4_STABILITY_MARGIN:
             raise ValueError(
                 f"timestep {timestep:g} s is too long for damping {damping:g} N m s/rad: "
-                f"the motor side's time constant I_m/b = {MOTOR_INERTIA / damping:.3g} s "
+                f"the motor side's time constant I_m/b = {motor_inertia / damping:.3g} s "
                 f"makes RK4 unstable; use timestep <= "
-                f"{_RK4_STABILITY_MARGIN * MOTOR_INERTIA / damping:.3g} s")
+                f"{_RK4_STABILITY_MARGIN * motor_inertia / damping:.3g} s or a larger "
+                "motor_inertia")
 
     link_geom = (
         f'<geom name="link" type="cylinder" fromto="0 0 0 0 0 {-length!r}" '
         f'size="{diameter / 2!r}" mass="{mass!r}" rgba="0 1 0 1" contype="0" conaffinity="0"/>')
+    motor_inertial = (f'<inertial pos="0 0 0" mass="{MOTOR_MASS!r}" diaginertia='
+                      f'"{motor_inertia!r} {motor_inertia!r} {motor_inertia!r}"/>')
     if backlash_deg is None:
-        # Without backlash the link is welded to the motor body, which then has the link's
-        # inertia, so no motor-side inertia is needed.
-        motor_inertial = ""
+        # Without backlash the link is welded to the motor body: the same system with the
+        # gap closed.
         link_body = f'<body name="link_body">\n        {link_geom}\n      </body>'
     else:
-        motor_inertial = (f'<inertial pos="0 0 0" mass="{MOTOR_MASS!r}" diaginertia='
-                          f'"{MOTOR_INERTIA!r} {MOTOR_INERTIA!r} {MOTOR_INERTIA!r}"/>')
         solref = " ".join(repr(v) for v in BACKLASH_SOLREF)
         solimp = " ".join(repr(v) for v in BACKLASH_SOLIMP)
         link_body = (
@@ -217,7 +218,7 @@ class PendulumSimulator:
         timestep: physics step, s.
         sample_time: control/observation period, s (an integer multiple of ``timestep``).
         **physics: further keyword arguments of :func:`build_pendulum_xml` (``mass``,
-            ``length``, ``diameter``, ``damping``, ``frictionloss``).
+            ``length``, ``diameter``, ``damping``, ``frictionloss``, ``motor_inertia``).
     """
 
     def __init__(self, backlash_deg: float | None = 15.0, timestep: float = 1e-4,
@@ -315,11 +316,11 @@ class PendulumSimulator:
 
 def _simulate_episodes(episodes: np.ndarray, tau: np.ndarray, q0: np.ndarray,
                        dq0: np.ndarray, out: dict[str, np.ndarray], backlash_deg: float | None,
-                       timestep: float, sample_time: float) -> None:
+                       timestep: float, sample_time: float, physics: dict) -> None:
     # One simulator (own MjModel and MjData) per worker thread; rows of ``out`` written by
     # different threads never overlap. mj_resetData in reset() clears the solver warm start,
     # so an episode does not depend on which thread ran it or on what ran before.
-    sim = PendulumSimulator(backlash_deg, timestep, sample_time)
+    sim = PendulumSimulator(backlash_deg, timestep, sample_time, **physics)
     n_samples = tau.shape[1]
     for e in episodes:
         obs = sim.reset(float(q0[e]), float(dq0[e]))
@@ -335,7 +336,7 @@ def _simulate_episodes(episodes: np.ndarray, tau: np.ndarray, q0: np.ndarray,
 def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 15.0,
                       episode_s: float = 10.0, sample_time: float = 0.01,
                       timestep: float = 1e-4, n_control_points: int = 15, u_max: float = 1.0,
-                      n_threads: int | None = None) -> dict[str, np.ndarray]:
+                      n_threads: int | None = None, **physics: float) -> dict[str, np.ndarray]:
     """Simulate episodes under random B-spline torques (reference §3.2, SPEC §6).
 
     Per episode: ``n_control_points`` control points ~ U(-u_max, u_max) with the first and
@@ -356,6 +357,7 @@ def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 1
         n_control_points: control points of the torque spline.
         u_max: torque limit, N m.
         n_threads: worker threads; default ``os.cpu_count()``.
+        **physics: further keyword arguments of :func:`build_pendulum_xml`.
 
     Returns:
         ``t [T]`` = ``arange(T) * sample_time`` (s), and float64 ``[E, T]`` arrays ``q``
@@ -374,7 +376,7 @@ def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 1
         raise ValueError(f"episode_s {episode_s!r} s must span at least 2 samples of "
                          f"{sample_time!r} s")
     _substeps(sample_time, timestep)
-    build_pendulum_xml(backlash_deg, timestep)  # validate before starting threads
+    build_pendulum_xml(backlash_deg, timestep, **physics)  # validate before the threads
     n_threads = (os.cpu_count() or 1) if n_threads is None else n_threads
     if int(n_threads) != n_threads or n_threads < 1:
         raise ValueError(f"n_threads must be an integer >= 1, got {n_threads!r}")
@@ -390,7 +392,7 @@ def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 1
 
     out = {k: np.empty((n_episodes, n_samples))
            for k in ("q", "dq", "backlash", "dbacklash", "contact")}
-    args = (tau, q0, dq0, out, backlash_deg, timestep, sample_time)
+    args = (tau, q0, dq0, out, backlash_deg, timestep, sample_time, physics)
     episodes = np.arange(n_episodes)
     if n_threads == 1:
         _simulate_episodes(episodes, *args)

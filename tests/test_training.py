@@ -1,0 +1,104 @@
+"""Training: the no-backlash sanity check, model selection, checkpoints, resume, NaN stop."""
+
+import json
+from dataclasses import replace
+
+import jax
+import numpy as np
+import pytest
+
+from hypermpc.data import load_dataset, make_windows, split_episodes
+from hypermpc.models import PENDULUM
+from hypermpc.predictors import HistoryNormaliser, PredictorSpec, build_predictor
+from hypermpc.systems.pendulum.experiment import generate_pendulum_data
+from hypermpc.training import checkpoint as ckpt
+from hypermpc.training.trainer import TrainConfig, TrainingDiverged, evaluate_windows, fit, to_batch
+
+HISTORY, HORIZON = 10, 100
+
+
+@pytest.fixture(scope="module")
+def no_backlash_windows(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("nb")
+    generate_pendulum_data(folder, n_episodes=10, seed=3, backlash=False, episode_s=3.0)
+    data = load_dataset(folder, PENDULUM, min_length=HISTORY + HORIZON)
+    train, val, test = split_episodes(data.ids, seed=0)
+    return tuple(make_windows(data.subset(ids), HISTORY, HORIZON, stride=10)
+                 for ids in (train, val, test))
+
+
+def _const_l(train):
+    norm = HistoryNormaliser.fit(PENDULUM, train.history_states, train.history_controls)
+    spec = PredictorSpec("const_l", "long", 16, init_from=None)
+    return spec, build_predictor(spec, PENDULUM, norm, horizon=HORIZON,
+                                 key=jax.random.PRNGKey(0))
+
+
+def test_const_l_reaches_near_zero_error_without_backlash(no_backlash_windows, tmp_path):
+    # The paper's sanity check: with no backlash the analytic model is exact.
+    train, val, test = no_backlash_windows
+    spec, predictor = _const_l(train)
+    initial, _, _ = evaluate_windows(predictor, to_batch(test), dt=0.01, weights=np.ones(2))
+    config = TrainConfig(epochs=40, lr=2e-2, lr_schedule="cosine")
+    result = fit(predictor, spec, config, train, val, dt=0.01, weights=np.ones(2),
+                 run_dir=tmp_path / "run", run_config={"model": "pendulum"})
+    final, _, _ = evaluate_windows(result.predictor, to_batch(test), dt=0.01,
+                                   weights=np.ones(2))
+    assert np.mean(initial) > 0.05
+    assert np.mean(final) < 2e-3 * np.mean(initial), (np.mean(initial), np.mean(final))
+    # the rod's b/m and gr/m ratios are identifiable: simulator b = 0.05, gr = 1 per unit m
+    theta = np.asarray(result.predictor.theta_const)
+    assert abs(theta[1] - 0.5) < 0.02  # link length
+    assert abs(theta[4] / theta[0] - 1.0) < 0.05
+
+
+def test_best_epoch_is_selected_and_checkpoint_round_trips(no_backlash_windows, tmp_path):
+    train, val, _ = no_backlash_windows
+    spec, predictor = _const_l(train)
+    run_dir = tmp_path / "run"
+    config = TrainConfig(epochs=3, steps_per_epoch=5, lr=1e-2)
+    run_config = {"system": "pendulum", "model": "pendulum", "predictor": spec.to_dict(),
+                  "normaliser": ckpt.normaliser_to_dict(predictor_normaliser(train)),
+                  "horizon": HORIZON, "theta_init": PENDULUM.nominal.tolist()}
+    result = fit(predictor, spec, config, train, val, dt=0.01, weights=np.ones(2),
+                 run_dir=run_dir, run_config=run_config)
+    history = json.loads((run_dir / ckpt.HISTORY_FILE).read_text())
+    errors = [h["val_error"] for h in history["history"]]
+    assert history["best_epoch"] == int(np.argmin(errors)) == result.best_epoch
+    loaded, _ = ckpt.load_run(run_dir)
+    np.testing.assert_allclose(loaded.theta_const, result.predictor.theta_const, rtol=0)
+
+
+def predictor_normaliser(train):
+    return HistoryNormaliser.fit(PENDULUM, train.history_states, train.history_controls)
+
+
+def test_resume_continues_to_the_same_result(no_backlash_windows, tmp_path):
+    train, val, _ = no_backlash_windows
+    spec, predictor = _const_l(train)
+    config = TrainConfig(epochs=4, steps_per_epoch=3, lr=1e-2)
+    full = fit(predictor, spec, config, train, val, dt=0.01, weights=np.ones(2),
+               run_dir=tmp_path / "full")
+    fit(predictor, spec, replace(config, epochs=2), train, val, dt=0.01, weights=np.ones(2),
+        run_dir=tmp_path / "part")
+    resumed = fit(predictor, spec, config, train, val, dt=0.01, weights=np.ones(2),
+                  run_dir=tmp_path / "part", resume=True)
+    assert len(resumed.history) == 4
+    assert [h["epoch"] for h in resumed.history] == [0, 1, 2, 3]
+    np.testing.assert_allclose(resumed.history[1]["val_error"], full.history[1]["val_error"],
+                               rtol=1e-6)
+    assert np.isfinite(resumed.best_val_error)
+
+
+def test_nan_loss_stops_and_keeps_the_best_checkpoint(no_backlash_windows, tmp_path):
+    train, val, _ = no_backlash_windows
+    spec, predictor = _const_l(train)
+    bad = replace(train, states=train.states.copy())
+    bad.states[5:, 3] = np.nan  # every batch after the first few holds NaN targets
+    run_dir = tmp_path / "nan"
+    with pytest.raises(TrainingDiverged, match="best checkpoint") as info:
+        fit(predictor, spec, TrainConfig(epochs=3, steps_per_epoch=50, lr=1e-2), bad, val,
+            dt=0.01, weights=np.ones(2), run_dir=run_dir)
+    assert info.value.result.stopped.startswith("diverged")
+    assert (run_dir / ckpt.BEST_FILE).exists()
+    assert np.isfinite(np.asarray(info.value.result.predictor.theta_const)).all()
