@@ -37,30 +37,46 @@ def half_step_times(n_steps: int, dt: float):
     return jnp.arange(2 * n_steps + 1) * (0.5 * dt)
 
 
-def rollout(f: Dynamics, x0: jax.Array, controls: jax.Array, theta_half: jax.Array,
-            dt: float, unroll: int = 1) -> jax.Array:
+def rollout(f: Dynamics, x0: jax.Array, controls: jax.Array, theta: jax.Array,
+            dt: float, unroll: int = 1, n_steps: int | None = None) -> jax.Array:
     """Roll out time-varying dynamics with RK4 under ``lax.scan``.
 
     Args:
         f: ``f(x [nx], u [nu], theta [P]) -> ẋ [nx]`` for one sample (vmap for batches).
         x0: initial state ``[nx]``.
-        controls: ``[K, nu]`` controls, ``controls[k]`` held over step k (extra rows beyond
-            the number of steps implied by ``theta_half`` are ignored).
-        theta_half: ``[2K + 1, P]`` parameters at the half steps (see module docstring).
+        controls: ``[K, nu]`` controls, ``controls[k]`` held over step k (extra rows are
+            ignored).
+        theta: ``[2K + 1, P]`` parameters at the half steps (see module docstring), or
+            ``[P]`` for parameters constant over the horizon (then pass ``n_steps``; the
+            constant is not copied per step, which keeps constant models cheap).
         dt: step length in seconds.
         unroll: ``lax.scan`` unroll factor (performance only).
+        n_steps: number of steps ``K``; required for constant ``theta``.
 
     Returns:
         ``[K + 1, nx]`` states, row 0 is ``x0``.
     """
-    n_steps = (theta_half.shape[0] - 1) // 2
-    if theta_half.shape[0] != 2 * n_steps + 1:
-        raise ValueError(f"theta_half must have an odd number of rows, got {theta_half.shape}")
-    if controls.shape[0] < n_steps:
+    if theta.ndim == 1:
+        if n_steps is None:
+            raise ValueError("rollout with constant theta [P] needs n_steps")
+        xs = controls[:n_steps]
+
+        def body_const(x, u):
+            x_next = rk4_step(f, x, u, theta, theta, theta, dt)
+            return x_next, x_next
+
+        _, traj = jax.lax.scan(body_const, x0, xs, unroll=unroll)
+        return jnp.concatenate([x0[None], traj], axis=0)
+    steps = (theta.shape[0] - 1) // 2
+    if theta.shape[0] != 2 * steps + 1:
+        raise ValueError(f"theta must have 2K + 1 rows (half steps), got {theta.shape}")
+    if n_steps is not None and n_steps != steps:
+        raise ValueError(f"n_steps={n_steps} does not match theta's {steps} steps")
+    if controls.shape[0] < steps:
         raise ValueError(
-            f"need at least {n_steps} control rows for {n_steps} steps, got {controls.shape[0]}"
+            f"need at least {steps} control rows for {steps} steps, got {controls.shape[0]}"
         )
-    xs = (controls[:n_steps], theta_half[0:-1:2], theta_half[1::2], theta_half[2::2])
+    xs = (controls[:steps], theta[0:-1:2], theta[1::2], theta[2::2])
 
     def body(x, step_inputs):
         u, th0, thm, th1 = step_inputs

@@ -56,7 +56,7 @@ def _theta_init(init_run: str | Path | None, model) -> np.ndarray | None:
 def train_run(system_name: str, predictor_name: str, data_path: str | Path,
               run_dir: str | Path, *, preset_name: str = "quick", epochs: int | None = None,
               seed: int = 0, init_run: str | Path | None = None, resume: bool = False,
-              progress=None) -> TrainResult:
+              progress=None, on_epoch=None) -> TrainResult:
     """Train one predictor on a dataset and write its run directory.
 
     Args:
@@ -70,6 +70,7 @@ def train_run(system_name: str, predictor_name: str, data_path: str | Path,
         init_run: run directory whose θ initialises this predictor (normally ``const_l``'s).
         resume: continue an interrupted run in ``run_dir``.
         progress: progress-bar factory (see :func:`hypermpc.training.trainer.fit`).
+        on_epoch: per-epoch callback (see :func:`hypermpc.training.trainer.fit`).
     """
     system = get_system(system_name)
     preset = system.preset(preset_name)
@@ -95,7 +96,7 @@ def train_run(system_name: str, predictor_name: str, data_path: str | Path,
     }
     return fit(predictor, spec, config, train, val, dt=dataset.schema.sample_time,
                weights=np.asarray(system.state_weights), run_dir=run_dir,
-               run_config=run_config, resume=resume, progress=progress)
+               run_config=run_config, resume=resume, progress=progress, on_epoch=on_epoch)
 
 
 def evaluate_runs(data_path: str | Path, run_dirs: list[str | Path], *, split: str = "test",

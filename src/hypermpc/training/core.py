@@ -64,7 +64,9 @@ def predict_batch(predictor: Predictor, batch: Batch, basis: jax.Array, dt: floa
         training: enables training-only behaviour (σ_robust noise).
 
     Returns:
-        ``(states [B, n_steps + 1, nx], deviation [B, n, P], theta_half [B, 2n_steps+1, P])``.
+        ``(states [B, n_steps + 1, nx], deviation [B, n, P], theta)`` with ``theta`` the
+        half-step parameters ``[B, 2·n_steps + 1, P]``, or ``[B, 1, P]`` for predictors with
+        one control point (constant over the horizon).
     """
     n_batch = batch.states.shape[0]
     keys = (jax.random.split(key, n_batch) if key is not None
@@ -72,8 +74,13 @@ def predict_batch(predictor: Predictor, batch: Batch, basis: jax.Array, dt: floa
     f = predictor.model.f_jax
     rows = basis[: 2 * n_steps + 1]
 
+    constant = predictor.n_control_points == 1
+
     def one(hs, hc, pc, x0, k):
         cp, dev = predictor(hs, hc, pc, key=k if key is not None else None, training=training)
+        if constant:  # θ held over the horizon: do not materialise it per half step
+            states = rollout(f, x0, pc, cp[0], dt, unroll=unroll, n_steps=n_steps)
+            return states, dev, cp
         theta_half = rows @ cp
         return rollout(f, x0, pc, theta_half, dt, unroll=unroll), dev, theta_half
 

@@ -100,7 +100,8 @@ def evaluate_windows(predictor: Predictor, data: Batch, *, dt: float, weights: n
     """Long-horizon errors of every window (no noise).
 
     Returns:
-        ``(errors [N], predicted states [N, H, nx], theta_half [N, 2H - 1, P])`` as numpy.
+        ``(errors [N], predicted states [N, H, nx], theta [N, 2H - 1 or 1, P])`` as numpy
+        (one row of θ for predictors that are constant over the horizon).
     """
     n, horizon = data.states.shape[0], data.states.shape[1]
     if eval_fn is None:
@@ -121,7 +122,8 @@ def evaluate_windows(predictor: Predictor, data: Batch, *, dt: float, weights: n
 def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: Windows,
         val: Windows, *, dt: float, weights: np.ndarray, run_dir: str | Path | None = None,
         run_config: dict | None = None, resume: bool = False,
-        progress: Callable | None = None) -> TrainResult:
+        progress: Callable | None = None, on_epoch: Callable[[dict], None] | None = None
+        ) -> TrainResult:
     """Train ``predictor`` and return the epoch with the lowest validation error.
 
     Args:
@@ -136,6 +138,8 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
         resume: continue from ``run_dir/resume.eqx`` if it exists.
         progress: ``progress(total_steps)`` returning an object with ``update(n)``,
             ``set_postfix(**kw)`` and ``close()`` (e.g. ``tqdm``), or None.
+        on_epoch: called with each epoch's record (epoch, train_loss, val_error,
+            best_val_error, elapsed_s), e.g. to print a line per epoch.
 
     Raises:
         TrainingDiverged: if the training loss is NaN/inf; the best checkpoint is kept in
@@ -197,7 +201,7 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
                     bar.update(1)
                     if b % 10 == 0:
                         bar.set_postfix(epoch=epoch, loss=f"{loss:.4g}",
-                                        best_val=f"{best_val:.4g}")
+                                        best_val=f"{best_val:.4g}", refresh=False)
             if stopped != "completed":
                 break
             current = eqx.combine(params, static)
@@ -211,6 +215,8 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
                 best_val, best_epoch, best_params = val_error, epoch, params
                 if run_dir is not None:
                     ckpt.save_weights(run_dir / ckpt.BEST_FILE, eqx.combine(best_params, static))
+            if on_epoch is not None:
+                on_epoch({**record, "best_val_error": best_val, "epochs": config.epochs})
             if run_dir is not None:
                 ckpt.save_weights(run_dir / ckpt.RESUME_FILE,
                                   (params, opt_state, best_params, key))

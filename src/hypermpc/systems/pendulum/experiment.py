@@ -69,11 +69,14 @@ PAPER = ExperimentPreset(
 
 QUICK = ExperimentPreset(
     name="quick", history=50, horizon=250, stride_train=5, stride_val=50, stride_test=25,
-    train=TrainConfig(epochs=6, steps_per_epoch=100, lr=2e-3),
+    train=TrainConfig(epochs=40, steps_per_epoch=200, lr=5e-3, lr_schedule="cosine"),
     predictors=PAPER_PREDICTORS, n_episodes=360,
-    steps={"const_s": (4, 100), "hd_s": (4, 100), "const_l": (4, 100),
-           "hyperpm": (14, 100), "hyperpm_eac": (10, 100)})
-"""Same architectures and horizon as the paper, far fewer optimisation steps."""
+    steps={"const_l": (12, 100), "const_s": (15, 200), "hd_s": (15, 200)})
+"""The paper's data, architectures and horizon with far fewer optimisation steps: every
+long-horizon network model (``hd_l``, ``res``, ``hyperpm``, ``hyperpm_eac``) gets the same
+8000 steps; ``const_l`` (5 numbers) converges in 1200; the single-step models get 3000 cheap
+steps. A cosine decay from 5e-3 replaces the paper's constant 5e-4 so the short runs settle.
+"""
 
 TINY = ExperimentPreset(
     name="tiny", history=20, horizon=40, stride_train=20, stride_val=40, stride_test=40,

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
+import multiprocessing
+import os
+import sys
 import time
 from pathlib import Path
 
@@ -44,7 +48,7 @@ def select_illustration_windows(contact: np.ndarray, episodes: np.ndarray, count
 
 def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
                        data_path: str | Path | None = None, seed: int = 0,
-                       progress_factory=None, log=print) -> dict:
+                       progress_factory=None, log=print, workers: int | None = None) -> dict:
     """Run the whole prediction experiment and write ``results.json``, ``report.md``, figures.
 
     Args:
@@ -54,7 +58,10 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
         seed: seed of data generation and training.
         progress_factory: ``(description) -> progress(total)`` for the trainer, or None.
         log: function printing one status line.
+        workers: processes for the models initialised from ``const_l`` (default: one per
+            CPU core, at most 2 — each XLA process keeps about one core busy).
     """
+    workers = min(2, os.cpu_count() or 1) if workers is None else workers
     t_start = time.perf_counter()
     out = Path(out_dir)
     system = PENDULUM_SYSTEM
@@ -66,29 +73,38 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
             t0 = time.perf_counter()
             system.generate(data_path, preset.n_episodes, seed)
             log(f"  done in {time.perf_counter() - t0:.1f} s -> {data_path}")
-    timings: dict[str, float] = {}
-    run_dirs: dict[str, Path] = {}
-    notes: list[str] = []
     order = [s.name for s in preset.predictors]
-    for name in order:
-        spec = preset.spec(name)
-        run_dir = out / "runs" / name
-        init = run_dirs.get(spec.init_from) if spec.init_from else None
-        log(f"training {name} ({spec.mode}, batch {spec.batch_size}"
-            + (f", initialised from {spec.init_from}" if init else "") + ") ...")
-        t0 = time.perf_counter()
-        try:
-            result = train_run(system.name, name, data_path, run_dir, preset_name=preset.name,
-                               seed=seed, init_run=init,
-                               progress=progress_factory(name) if progress_factory else None)
-            status = result.stopped
-        except TrainingDiverged as exc:
-            result, status = exc.result, str(exc)
-            notes.append(f"`{name}`: {exc}")
-        timings[name] = time.perf_counter() - t0
-        run_dirs[name] = run_dir
-        log(f"  {name}: best validation error {result.best_val_error:.4g} at epoch "
-            f"{result.best_epoch} ({timings[name]:.0f} s, {status})")
+    runs_dir = out / "runs"
+    first = [n for n in order if preset.spec(n).init_from is None]
+    # Longest runs first so the two workers finish together.
+    rest = sorted((n for n in order if n not in first),
+                  key=lambda n: -_cost(preset, n))
+    # The models without an initialiser (const_l, const_s) go first, in this process with a
+    # progress bar; the others start from const_l and train in `workers` processes.
+    outcomes = {n: _train_one(system.name, n, data_path, runs_dir, preset.name, seed,
+                              progress_factory, None) for n in first}
+    for n in first:
+        log(_summary(n, outcomes[n]))
+    n_workers = max(1, min(workers, len(rest)))
+    if n_workers == 1:
+        for n in rest:
+            outcomes[n] = _train_one(system.name, n, data_path, runs_dir, preset.name, seed,
+                                     progress_factory, None)
+            log(_summary(n, outcomes[n]))
+    else:
+        log(f"training {', '.join(rest)} in {n_workers} processes ...")
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(n_workers, mp_context=context) as pool:
+            futures = {pool.submit(_train_one, system.name, n, data_path, runs_dir,
+                                   preset.name, seed, None, True): n for n in rest}
+            for future in concurrent.futures.as_completed(futures):
+                n = futures[future]
+                outcomes[n] = future.result()
+                log(_summary(n, outcomes[n]))
+    timings = {n: outcomes[n]["seconds"] for n in order}
+    notes = [f"`{n}`: {outcomes[n]['status']}" for n in order
+             if outcomes[n]["status"] != "completed"]
+    run_dirs = {n: runs_dir / n for n in order}
 
     log("evaluating on the test episodes ...")
     results = evaluate_runs(data_path, [run_dirs[n] for n in order])
@@ -110,6 +126,46 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
     atomic_write_json(out / "results.json", payload)
     log(f"wrote {out / 'results.json'} and {out / 'report.md'}")
     return payload
+
+
+def _cost(preset, name: str) -> float:
+    config = preset.train_config(name)
+    steps = config.epochs * (config.steps_per_epoch or 1000)
+    return steps * (0.1 if preset.spec(name).mode == "single" else 1.0)
+
+
+def _train_one(system_name: str, name: str, data_path, runs_dir: Path, preset_name: str,
+               seed: int, progress_factory, print_epochs: bool | None) -> dict:
+    """Train one predictor (in this process or a worker) and summarise the outcome."""
+    from hypermpc.systems.registry import get_system
+
+    spec = get_system(system_name).preset(preset_name).spec(name)
+    init = runs_dir / spec.init_from if spec.init_from else None
+
+    def on_epoch(record: dict) -> None:
+        print(f"  [{name}] epoch {record['epoch'] + 1}/{record['epochs']}: train loss "
+              f"{record['train_loss']:.4g}, val error {record['val_error']:.4g} "
+              f"(best {record['best_val_error']:.4g}), {record['elapsed_s']:.0f} s",
+              file=sys.stderr, flush=True)
+
+    t0 = time.perf_counter()
+    try:
+        result = train_run(system_name, name, data_path, runs_dir / name,
+                           preset_name=preset_name, seed=seed, init_run=init,
+                           progress=progress_factory(name) if progress_factory else None,
+                           on_epoch=on_epoch if print_epochs else None)
+        status = result.stopped
+    except TrainingDiverged as exc:
+        result, status = exc.result, str(exc)
+    return {"best_val_error": result.best_val_error, "best_epoch": result.best_epoch,
+            "status": status, "seconds": time.perf_counter() - t0,
+            "mode": spec.mode, "batch_size": spec.batch_size}
+
+
+def _summary(name: str, outcome: dict) -> str:
+    return (f"  {name} ({outcome['mode']}, batch {outcome['batch_size']}): best validation "
+            f"error {outcome['best_val_error']:.4g} at epoch {outcome['best_epoch']} "
+            f"({outcome['seconds']:.0f} s, {outcome['status']})")
 
 
 def _figures(fig_dir: Path, results: dict, system) -> list[Path]:

@@ -1,0 +1,99 @@
+"""The command line end to end on tiny settings: generate, train, resume, evaluate, reproduce."""
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from hypermpc.cli import main
+
+
+@pytest.fixture(scope="module")
+def runner():
+    return CliRunner()
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory, runner):
+    out = tmp_path_factory.mktemp("cli") / "data"
+    result = runner.invoke(main, ["generate", "pendulum", "--out", str(out), "--episodes", "12",
+                                  "--seed", "1"])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+@pytest.mark.parametrize("command", ["generate", "train", "evaluate", "reproduce"])
+def test_every_command_has_help(runner, command):
+    result = runner.invoke(main, [command, "--help"])
+    assert result.exit_code == 0
+    assert "--out" in result.output or "--data" in result.output
+
+
+def test_train_resume_and_evaluate(runner, data_dir, tmp_path):
+    const = tmp_path / "const_l"
+    result = runner.invoke(main, ["train", "pendulum", "--model", "const_l", "--data",
+                                  str(data_dir), "--out", str(const), "--preset", "tiny"])
+    assert result.exit_code == 0, result.output
+    assert {"best.eqx", "config.json", "history.json", "resume.eqx"} <= {
+        p.name for p in const.iterdir()}
+    config = json.loads((const / "config.json").read_text())
+    assert config["normaliser"]["state_scale"][1] > 1.0  # dq scaled by the training max
+    assert config["schema"]["states"] == {"q": "q", "dq": "dq"}
+
+    hyper = tmp_path / "hyperpm"
+    result = runner.invoke(main, ["train", "pendulum", "--model", "hyperpm", "--data",
+                                  str(data_dir), "--out", str(hyper), "--preset", "tiny",
+                                  "--init", str(const)])
+    assert result.exit_code == 0, result.output
+    assert json.loads((hyper / "config.json").read_text())["init_run"] == str(const)
+
+    result = runner.invoke(main, ["train", "pendulum", "--model", "const_l", "--data",
+                                  str(data_dir), "--out", str(const), "--preset", "tiny",
+                                  "--epochs", "3", "--resume"])
+    assert result.exit_code == 0, result.output
+    history = json.loads((const / "history.json").read_text())["history"]
+    assert [h["epoch"] for h in history] == [0, 1, 2]
+
+    result = runner.invoke(main, ["evaluate", "--data", str(data_dir), str(const), str(hyper),
+                                  "--json", str(tmp_path / "pred.json")])
+    assert result.exit_code == 0, result.output
+    assert "`const_l`" in result.output and "`hyperpm`" in result.output
+    pred = json.loads((tmp_path / "pred.json").read_text())
+    assert set(pred) == {"const_l", "hyperpm"}
+    assert pred["const_l"]["n_windows"] > 0 and pred["const_l"]["error_mean"] > 0
+
+
+def test_bad_data_gives_a_clear_error(runner, tmp_path):
+    (tmp_path / "schema.json").write_text(json.dumps({
+        "model": "pendulum", "sample_time": 0.01, "states": {"q": "q", "dq": "dq"},
+        "controls": {"tau": "tau"}, "files": ["missing*.csv"]}))
+    result = runner.invoke(main, ["train", "pendulum", "--model", "const_l", "--data",
+                                  str(tmp_path), "--out", str(tmp_path / "run"),
+                                  "--preset", "tiny"])
+    assert result.exit_code == 2
+    assert "missing*.csv" in result.output
+
+
+def test_evaluate_rejects_a_directory_that_is_not_a_run(runner, data_dir, tmp_path):
+    result = runner.invoke(main, ["evaluate", "--data", str(data_dir), str(tmp_path)])
+    assert result.exit_code == 2
+    assert "config.json" in result.output and "hypermpc train" in result.output
+
+
+def test_reproduce_tiny_writes_results_report_and_figures(runner, data_dir, tmp_path):
+    out = tmp_path / "repro"
+    result = runner.invoke(main, ["reproduce", "pendulum", "--preset", "tiny", "--out", str(out),
+                                  "--data", str(data_dir)])
+    assert result.exit_code == 0, result.output
+    results = json.loads((out / "results.json").read_text())
+    assert results["system"] == "pendulum" and results["preset"] == "tiny"
+    names = ["const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm", "hyperpm_eac"]
+    assert list(results["prediction"]) == names
+    for row in results["prediction"].values():
+        assert {"error_mean", "error_std", "improvement_pct", "n_windows"} <= set(row)
+    assert results["prediction"]["const_s"]["improvement_pct"] == 0.0
+    assert results["timing"]["total_s"] > 0
+    report = (out / "report.md").read_text()
+    assert "0.447" in report and "`hyperpm`" in report  # the paper's number beside ours
+    for png in ("prediction_rollouts.png", "hyperpm_parameters.png"):
+        assert (out / "figures" / png).stat().st_size > 10_000
