@@ -133,7 +133,12 @@ def evaluate(data_dir, run_dirs, split, json_out):
 @click.option("--data", "data_path", type=click.Path(exists=True), default=None,
               help="Use this dataset instead of generating one.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
-def reproduce(system, preset, out_dir, data_path, seed):
+@click.option("--reuse-runs", is_flag=True,
+              help="Keep predictors already trained to completion in OUT/runs with the same "
+              "settings (e.g. after an interruption) instead of training them again.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Training processes (default: min(2, CPU cores)).")
+def reproduce(system, preset, out_dir, data_path, seed, reuse_runs, workers):
     """Run a paper experiment end to end and write its report."""
     from hypermpc.data import DataError
     from hypermpc.systems.pendulum.reproduce import reproduce_pendulum
@@ -142,7 +147,8 @@ def reproduce(system, preset, out_dir, data_path, seed):
     try:
         payload = reproduce_pendulum(out_dir, preset, data_path=data_path, seed=seed,
                                      progress_factory=_progress_factory,
-                                     log=lambda m: click.echo(m, err=True))
+                                     log=lambda m: click.echo(m, err=True),
+                                     workers=workers, reuse_runs=reuse_runs)
     except DataError as exc:
         _fail(str(exc))
     pred = payload["prediction"]

@@ -12,7 +12,14 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from hypermpc.data import Dataset, Windows, load_dataset, make_windows, split_episodes
+from hypermpc.data import (
+    DataError,
+    Dataset,
+    Windows,
+    load_dataset,
+    make_windows,
+    split_episodes,
+)
 from hypermpc.evaluation.metrics import prediction_metrics
 from hypermpc.predictors import HistoryNormaliser, Predictor, build_predictor
 from hypermpc.systems.registry import ExperimentPreset, SystemDef, get_system
@@ -24,13 +31,23 @@ __all__ = ["load_system_data", "split_windows", "train_run", "evaluate_runs"]
 
 def load_system_data(system: SystemDef, data_path: str | Path, preset: ExperimentPreset
                      ) -> tuple[Dataset, dict[str, list[str]]]:
-    """Load a dataset for ``system`` and split it by episode (70/20/10, seeded).
+    """Load a dataset for ``system`` and split it by episode.
 
-    A schema may fix the split itself with ``extras``-free metadata files; otherwise the
-    preset's ``split_seed`` decides.
+    The system's ``fixed_split`` is used when it has one (a published split by run);
+    otherwise 70/20/10 by episode with the preset's ``split_seed``.
+
+    Raises:
+        DataError: if the data cannot be loaded or lacks episodes of the fixed split.
     """
     dataset = load_dataset(data_path, system.model,
                            min_length=preset.history + preset.horizon)
+    if system.fixed_split is not None:
+        missing = sorted({i for ids in system.fixed_split.values() for i in ids}
+                         - set(dataset.ids))
+        if missing:
+            raise DataError(f"{data_path}: the fixed {system.name} split needs episodes "
+                            f"{missing}, which are not in the data")
+        return dataset, {k: list(v) for k, v in system.fixed_split.items()}
     train, val, test = split_episodes(dataset.ids, seed=preset.split_seed)
     return dataset, {"train": train, "val": val, "test": test}
 

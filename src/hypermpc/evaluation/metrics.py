@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["PredictionMetrics", "prediction_metrics", "improvement_pct"]
+__all__ = ["PredictionMetrics", "prediction_metrics", "improvement_pct", "paired_win_rate"]
 
 
 @dataclass(frozen=True)
@@ -19,6 +19,8 @@ class PredictionMetrics:
         n_windows: number of test windows.
         rmse: per-state RMSE over all windows and horizon steps, by state name.
         improvement_pct: ``100 (E_ref - E) / E_ref`` against the table's reference model.
+        error_median, error_p90: robust statistics of the per-window error (the mean of a
+            long-horizon error is dominated by the few windows where a rollout diverges).
     """
 
     error_mean: float
@@ -26,6 +28,8 @@ class PredictionMetrics:
     n_windows: int
     rmse: dict[str, float]
     improvement_pct: float | None = None
+    error_median: float | None = None
+    error_p90: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -59,4 +63,15 @@ def prediction_metrics(window_errors: np.ndarray, predicted: np.ndarray, target:
         rmse={n: float(v) for n, v in zip(state_names, rmse, strict=True)},
         improvement_pct=None if reference_error is None else improvement_pct(mean,
                                                                              reference_error),
+        error_median=float(np.median(window_errors)),
+        error_p90=float(np.percentile(window_errors, 90)),
     )
+
+
+def paired_win_rate(errors_a: np.ndarray, errors_b: np.ndarray) -> float:
+    """Fraction of windows where model A's error is below model B's (same windows)."""
+    errors_a, errors_b = np.asarray(errors_a), np.asarray(errors_b)
+    if errors_a.shape != errors_b.shape:
+        raise ValueError(f"paired comparison needs the same windows, got {errors_a.shape} "
+                         f"and {errors_b.shape}")
+    return float(np.mean(errors_a < errors_b))

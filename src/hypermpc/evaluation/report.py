@@ -16,6 +16,7 @@ def prediction_section(metrics: Mapping[str, PredictionMetrics]) -> dict:
     for name, m in metrics.items():
         out[name] = {"error_mean": m.error_mean, "error_std": m.error_std,
                      "improvement_pct": m.improvement_pct, "n_windows": m.n_windows,
+                     "error_median": m.error_median, "error_p90": m.error_p90,
                      "rmse": m.rmse}
     return out
 
@@ -31,14 +32,16 @@ def prediction_table(metrics: Mapping[str, PredictionMetrics],
                      ) -> str:
     """Markdown table: our error ± std and improvement beside the paper's numbers."""
     rmse_names = list(next(iter(metrics.values())).rmse) if metrics else []
-    head = ["model", "error (ours)", "± std", f"improvement vs {reference} [%]"]
+    head = ["model", "error (ours)", "± std", f"improvement vs {reference} [%]", "median",
+            "p90"]
     head += [f"RMSE {n}" for n in rmse_names]
     if paper is not None:
         head += ["error (paper)", "improvement (paper) [%]"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, m in metrics.items():
         row = [f"`{name}`", _fmt(m.error_mean, ".4g"), _fmt(m.error_std, ".3g"),
-               _fmt(m.improvement_pct, ".2f")]
+               _fmt(m.improvement_pct, ".2f"), _fmt(m.error_median, ".3g"),
+               _fmt(m.error_p90, ".3g")]
         row += [_fmt(m.rmse[n], ".3g") for n in rmse_names]
         if paper is not None:
             p = paper.get(name, {})

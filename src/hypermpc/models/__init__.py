@@ -1,9 +1,10 @@
 """Analytic dynamics models, each defined once for JAX and CasADi."""
 
 from hypermpc.models._base import DynamicsModel, Parameter, Variable
+from hypermpc.models.car import SINGLE_TRACK
 from hypermpc.models.pendulum import PENDULUM, PENDULUM_MPC
 
-MODELS = {m.name: m for m in (PENDULUM, PENDULUM_MPC)}
+MODELS = {m.name: m for m in (PENDULUM, PENDULUM_MPC, SINGLE_TRACK)}
 """Built-in models by name."""
 
 
@@ -15,5 +16,5 @@ def get_model(name: str) -> DynamicsModel:
         raise KeyError(f"unknown model {name!r}; built-in models are {sorted(MODELS)}") from None
 
 
-__all__ = ["DynamicsModel", "Parameter", "Variable", "PENDULUM", "PENDULUM_MPC", "MODELS",
-           "get_model"]
+__all__ = ["DynamicsModel", "Parameter", "Variable", "PENDULUM", "PENDULUM_MPC", "SINGLE_TRACK",
+           "MODELS", "get_model"]

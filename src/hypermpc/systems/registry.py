@@ -77,6 +77,8 @@ class SystemDef:
             systems, None for systems with real logs only.
         reference: the predictor the improvement is measured against.
         paper_prediction: the paper's prediction errors by predictor name.
+        fixed_split: episode ids per split (``train``/``val``/``test``) for datasets with a
+            published split; None splits 70/20/10 by episode with the preset's seed.
     """
 
     name: str
@@ -86,6 +88,7 @@ class SystemDef:
     generate: Callable | None = None
     reference: str = "const_s"
     paper_prediction: dict[str, float] = field(default_factory=dict)
+    fixed_split: dict[str, list[str]] | None = None
 
     def preset(self, name: str) -> ExperimentPreset:
         try:

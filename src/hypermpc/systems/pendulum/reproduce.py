@@ -14,6 +14,7 @@ import numpy as np
 
 from hypermpc._io import atomic_write_json, atomic_write_text
 from hypermpc.evaluation.figures import plot_parameter_trajectories, plot_rollouts
+from hypermpc.evaluation.metrics import paired_win_rate
 from hypermpc.evaluation.report import prediction_section, prediction_table
 from hypermpc.pipeline import evaluate_runs, train_run
 from hypermpc.predictors import PREDICTOR_NAMES
@@ -27,16 +28,20 @@ def select_illustration_windows(contact: np.ndarray, episodes: np.ndarray, count
                                 ) -> list[int]:
     """Pick test windows to plot by a rule that ignores every model's error.
 
-    The windows with the most gear engage/disengage transitions, at most one per episode,
-    so the figures show backlash at work.
+    Windows where the gears are in contact about half of the time, with few but long
+    engaged/disengaged phases (so a drop of the gear ratio can be seen at the spline's
+    resolution), at most one per episode.
 
     Args:
-        contact: ``[N, H]`` hidden contact flag of each window.
+        contact: ``[N, H]`` hidden contact flag of each window (1 = gears in contact).
         episodes: ``[N]`` episode index of each window.
     """
+    fraction = contact.mean(axis=1)
     changes = np.abs(np.diff(contact, axis=1)).sum(axis=1)
+    # distance from half contact, then prefer 2-8 transitions, then fewer transitions
+    score = np.abs(fraction - 0.5) + 0.5 * ((changes < 2) | (changes > 8)) + 0.01 * changes
     chosen, used = [], set()
-    for idx in np.argsort(-changes, kind="stable"):
+    for idx in np.argsort(score, kind="stable"):
         if episodes[idx] in used:
             continue
         chosen.append(int(idx))
@@ -48,7 +53,8 @@ def select_illustration_windows(contact: np.ndarray, episodes: np.ndarray, count
 
 def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
                        data_path: str | Path | None = None, seed: int = 0,
-                       progress_factory=None, log=print, workers: int | None = None) -> dict:
+                       progress_factory=None, log=print, workers: int | None = None,
+                       reuse_runs: bool = False) -> dict:
     """Run the whole prediction experiment and write ``results.json``, ``report.md``, figures.
 
     Args:
@@ -60,6 +66,8 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
         log: function printing one status line.
         workers: processes for the models initialised from ``const_l`` (default: one per
             CPU core, at most 2 — each XLA process keeps about one core busy).
+        reuse_runs: keep run directories of an earlier call whose training completed with
+            the same predictor, preset and seed instead of training them again.
     """
     workers = min(2, os.cpu_count() or 1) if workers is None else workers
     t_start = time.perf_counter()
@@ -82,21 +90,22 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
     # The models without an initialiser (const_l, const_s) go first, in this process with a
     # progress bar; the others start from const_l and train in `workers` processes.
     outcomes = {n: _train_one(system.name, n, data_path, runs_dir, preset.name, seed,
-                              progress_factory, None) for n in first}
+                              progress_factory, None, reuse_runs) for n in first}
     for n in first:
         log(_summary(n, outcomes[n]))
     n_workers = max(1, min(workers, len(rest)))
     if n_workers == 1:
         for n in rest:
             outcomes[n] = _train_one(system.name, n, data_path, runs_dir, preset.name, seed,
-                                     progress_factory, None)
+                                     progress_factory, None, reuse_runs)
             log(_summary(n, outcomes[n]))
     else:
         log(f"training {', '.join(rest)} in {n_workers} processes ...")
         context = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(n_workers, mp_context=context) as pool:
             futures = {pool.submit(_train_one, system.name, n, data_path, runs_dir,
-                                   preset.name, seed, None, True): n for n in rest}
+                                   preset.name, seed, None, True, reuse_runs): n
+                       for n in rest}
             for future in concurrent.futures.as_completed(futures):
                 n = futures[future]
                 outcomes[n] = future.result()
@@ -120,6 +129,7 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
                      "n_episodes": preset.n_episodes, "split_seed": preset.split_seed,
                      "seed": seed},
     }
+    payload["paired"] = _paired(ordered)
     atomic_write_json(out / "results.json", payload)
     atomic_write_text(out / "report.md", _report(payload, metrics, figures, notes, out))
     payload["timing"]["total_s"] = time.perf_counter() - t_start
@@ -135,7 +145,8 @@ def _cost(preset, name: str) -> float:
 
 
 def _train_one(system_name: str, name: str, data_path, runs_dir: Path, preset_name: str,
-               seed: int, progress_factory, print_epochs: bool | None) -> dict:
+               seed: int, progress_factory, print_epochs: bool | None, reuse: bool = False
+               ) -> dict:
     """Train one predictor (in this process or a worker) and summarise the outcome."""
     from hypermpc.systems.registry import get_system
 
@@ -149,6 +160,11 @@ def _train_one(system_name: str, name: str, data_path, runs_dir: Path, preset_na
               file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
+    if reuse:
+        done = _completed_run(runs_dir / name, spec, preset_name, seed)
+        if done is not None:
+            return {**done, "seconds": 0.0, "mode": spec.mode, "batch_size": spec.batch_size,
+                    "status": "completed (reused)"}
     try:
         result = train_run(system_name, name, data_path, runs_dir / name,
                            preset_name=preset_name, seed=seed, init_run=init,
@@ -160,6 +176,21 @@ def _train_one(system_name: str, name: str, data_path, runs_dir: Path, preset_na
     return {"best_val_error": result.best_val_error, "best_epoch": result.best_epoch,
             "status": status, "seconds": time.perf_counter() - t0,
             "mode": spec.mode, "batch_size": spec.batch_size}
+
+
+def _completed_run(run_dir: Path, spec, preset_name: str, seed: int) -> dict | None:
+    """The outcome of an earlier completed run with the same settings, or None."""
+    try:
+        config = json.loads((run_dir / "config.json").read_text())
+        history = json.loads((run_dir / "history.json").read_text())
+    except (OSError, ValueError):
+        return None
+    same = (config.get("predictor") == spec.to_dict() and config.get("preset") == preset_name
+            and config.get("train", {}).get("seed") == seed
+            and history.get("stopped") == "completed" and (run_dir / "best.eqx").exists())
+    if not same:
+        return None
+    return {"best_val_error": history["best_val_error"], "best_epoch": history["best_epoch"]}
 
 
 def _summary(name: str, outcome: dict) -> str:
@@ -179,12 +210,14 @@ def _figures(fig_dir: Path, results: dict, system) -> list[Path]:
     t = np.arange(windows.states.shape[1]) * dt
     labels = [f"test window {i} (episode {windows.episode[i]}, start {windows.start[i]})"
               for i in chosen]
-    truth = windows.states[chosen]
-    preds = {n: r["predicted"][chosen] for n, r in results.items()}
+    # angles relative to the window's first sample: spinning windows reach tens of radians
+    offset = windows.states[chosen][:, :1, :] * np.array([1.0, 0.0])
+    truth = windows.states[chosen] - offset
+    preds = {n: r["predicted"][chosen] - offset for n, r in results.items()}
     span = [(truth[..., s].min(), truth[..., s].max()) for s in range(truth.shape[2])]
     ylims = [(lo - 0.5 * (hi - lo) - 0.5, hi + 0.5 * (hi - lo) + 0.5) for lo, hi in span]
     paths = [plot_rollouts(fig_dir / "prediction_rollouts.png", t, truth, preds,
-                           ["q [rad]", "dq [rad/s]"], labels, ylims)]
+                           ["q − q(0) [rad]", "dq [rad/s]"], labels, ylims)]
     if "hyperpm" in results:
         r = results["hyperpm"]
         theta = r["theta_half"][chosen][:, ::2]  # samples at the state times
@@ -193,6 +226,15 @@ def _figures(fig_dir: Path, results: dict, system) -> list[Path]:
             contact[chosen], "gears in contact", np.asarray(r["predictor"].theta_const),
             labels))
     return paths
+
+
+def _paired(results: dict) -> dict:
+    """Per-window win rate of HyperPM against every other predictor (same test windows)."""
+    if "hyperpm" not in results:
+        return {}
+    mine = results["hyperpm"]["errors"]
+    return {n: paired_win_rate(mine, r["errors"]) for n, r in results.items()
+            if n != "hyperpm"}
 
 
 def _report(payload: dict, metrics: dict, figures: list[Path], notes: list[str], out: Path
@@ -214,6 +256,12 @@ def _report(payload: dict, metrics: dict, figures: list[Path], notes: list[str],
         "",
     ]
     lines += _checks(pred)
+    if payload.get("paired"):
+        lines += ["", "Paired comparison on the same test windows — fraction of windows where "
+                  "`hyperpm`'s error is lower: " + ", ".join(
+                      f"vs `{n}` {v:.2f}" for n, v in payload["paired"].items()) + ". The "
+                  "mean error is dominated by the few windows where a rollout diverges "
+                  "(std ≫ mean); the median and the win rates show the typical window."]
     if notes:
         lines += ["", "## Training notes", ""] + [f"- {n}" for n in notes]
     lines += ["", "## Figures", ""]
