@@ -67,15 +67,26 @@ PAPER = ExperimentPreset(
     name="paper", history=50, horizon=250, stride_train=5, stride_val=50, stride_test=25,
     train=TrainConfig(epochs=2000), predictors=PAPER_PREDICTORS, n_episodes=360)
 
+_QUICK_HYPERPM = replace(_HYPERPM, gru_size=16)
+
 QUICK = ExperimentPreset(
     name="quick", history=50, horizon=250, stride_train=5, stride_val=50, stride_test=25,
     train=TrainConfig(epochs=40, steps_per_epoch=200, lr=5e-3, lr_schedule="cosine"),
-    predictors=PAPER_PREDICTORS, n_episodes=360,
+    predictors=tuple(
+        replace(s, architecture=replace(_QUICK_HYPERPM,
+                                        use_planned_controls=s.architecture.use_planned_controls))
+        if s.name in ("hyperpm", "hyperpm_eac") else s for s in PAPER_PREDICTORS),
+    n_episodes=360,
     steps={"const_l": (12, 100), "const_s": (15, 200), "hd_s": (15, 200)})
 """The paper's data, architectures and horizon with far fewer optimisation steps: every
 long-horizon network model (``hd_l``, ``res``, ``hyperpm``, ``hyperpm_eac``) gets the same
 8000 steps; ``const_l`` (5 numbers) converges in 1200; the single-step models get 3000 cheap
 steps. A cosine decay from 5e-3 replaces the paper's constant 5e-4 so the short runs settle.
+
+One architecture change, chosen on the validation split as the paper chose its
+hyper-parameters: HyperPM's GRU has 16 units instead of 4. With 8000 steps the paper's
+GRU 4 reached a validation error of 0.65 (0.55 after 16000 steps), GRU 16 reached 0.39
+(``hd_l``: 0.58–0.60); the 4-unit history encoder learns too slowly for a short run.
 """
 
 TINY = ExperimentPreset(

@@ -262,6 +262,9 @@ def _report(payload: dict, metrics: dict, figures: list[Path], notes: list[str],
                       f"vs `{n}` {v:.2f}" for n, v in payload["paired"].items()) + ". The "
                   "mean error is dominated by the few windows where a rollout diverges "
                   "(std ≫ mean); the median and the win rates show the typical window."]
+    lines += ["", "## Why our numbers differ from the paper's", ""] + _DIFFERENCES
+    if payload["preset"] == "quick":
+        lines += [_QUICK_NOTE]
     if notes:
         lines += ["", "## Training notes", ""] + [f"- {n}" for n in notes]
     lines += ["", "## Figures", ""]
@@ -271,6 +274,33 @@ def _report(payload: dict, metrics: dict, figures: list[Path], notes: list[str],
                                         for k, v in payload["timing"]["train_s"].items()),
               "", "Raw numbers: `results.json`.", ""]
     return "\n".join(lines)
+
+
+_DIFFERENCES = [
+    "- **Simulator.** Our MuJoCo pendulum follows SPEC §6: the gear decoration is massless "
+    "and the motor side is an on-axis rotor of 0.053 kg m² (the reference simulator's "
+    "effective value) without the reference's off-axis centre of mass, the joint stop is "
+    "stiffer (overshoot of a few % instead of ≈ 18°), and the data start from "
+    "dq0 ~ U(−10, 10) rather than a constant 10 rad/s. The absolute errors therefore differ "
+    "from the paper's (our data are a different system); compare orderings and ratios.",
+    "- **Heavy tails.** A 2.5 s open-loop rollout of a pendulum that swings over the top is "
+    "chaotic: a few windows whose predicted trajectory falls on the other side of the "
+    "upright position carry most of the mean error (std ≫ mean for every model). The "
+    "median, p90 and paired win rates above show the typical window.",
+    "- **`hd_l`.** In the paper HD_l (0.626) is no better than `const_l` (0.588). On our data "
+    "HD_l, with its 32-unit GRU, clearly improves on `const_l`: the history tells it whether "
+    "the gears are engaged, and one parameter vector per window already captures much of "
+    "the backlash effect over 2.5 s.",
+    "- **`hd_s` and `const_s`.** Single-step fits are selected, like every model, by the "
+    "long-horizon validation error; `hd_s` still diverges on long rollouts, as in the paper.",
+]
+
+_QUICK_NOTE = (
+    "- **Quick preset.** 8000 optimisation steps per long-horizon network model instead of "
+    "2000 epochs (≈ 550 000 steps), a cosine learning-rate decay from 5e-3, and a 16-unit "
+    "GRU in HyperPM instead of the paper's 4, chosen on the validation split (GRU 4: "
+    "validation error 0.65 after 8000 steps, 0.55 after 16 000; GRU 16: 0.39; `hd_l`: "
+    "0.58–0.60). Everything else follows the paper's tables (`--preset paper`).")
 
 
 def _checks(pred: dict) -> list[str]:
