@@ -6,7 +6,7 @@ in :mod:`hypermpc.training` and :mod:`hypermpc.evaluation`.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import jax
@@ -151,8 +151,10 @@ def evaluate_runs(data_path: str | Path, run_dirs: list[str | Path], *, split: s
                          "run_dir": str(run_dir)}
     ref = results.get(system.reference)
     ref_error = float(np.mean(ref["errors"])) if ref is not None else None
-    for res in results.values():
+    for name, res in results.items():
         res["metrics"] = prediction_metrics(res["errors"], res["predicted"],
                                             res["windows"].states, system.model.state_names,
-                                            ref_error)
+                                            None if name == system.reference else ref_error)
+        if name == system.reference:  # exactly 0 by definition, not -0.00 from rounding
+            res["metrics"] = replace(res["metrics"], improvement_pct=0.0)
     return results

@@ -17,7 +17,7 @@ from hypermpc.evaluation.figures import plot_parameter_trajectories, plot_rollou
 from hypermpc.evaluation.metrics import paired_win_rate
 from hypermpc.evaluation.report import prediction_section, prediction_table
 from hypermpc.pipeline import evaluate_runs, train_run
-from hypermpc.predictors import PREDICTOR_NAMES
+from hypermpc.predictors import PREDICTOR_NAMES, PredictorSpec
 from hypermpc.systems.pendulum.experiment import PAPER_TABLE1, PENDULUM_SYSTEM
 from hypermpc.training.trainer import TrainingDiverged
 
@@ -130,6 +130,9 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
                      "seed": seed},
     }
     payload["paired"] = _paired(ordered)
+    payload["validation_error"] = {n: outcomes[n]["best_val_error"] for n in ordered}
+    if "hyperpm" in ordered:
+        payload["hyperpm_gear_ratio_by_contact"] = _gear_ratio_by_contact(ordered["hyperpm"])
     atomic_write_json(out / "results.json", payload)
     atomic_write_text(out / "report.md", _report(payload, metrics, figures, notes, out))
     payload["timing"]["total_s"] = time.perf_counter() - t_start
@@ -185,7 +188,11 @@ def _completed_run(run_dir: Path, spec, preset_name: str, seed: int) -> dict | N
         history = json.loads((run_dir / "history.json").read_text())
     except (OSError, ValueError):
         return None
-    same = (config.get("predictor") == spec.to_dict() and config.get("preset") == preset_name
+    try:
+        same_spec = PredictorSpec.from_dict(config["predictor"]) == spec
+    except (KeyError, TypeError, ValueError):
+        return None
+    same = (same_spec and config.get("preset") == preset_name
             and config.get("train", {}).get("seed") == seed
             and history.get("stopped") == "completed" and (run_dir / "best.eqx").exists())
     if not same:
@@ -228,6 +235,21 @@ def _figures(fig_dir: Path, results: dict, system) -> list[Path]:
     return paths
 
 
+def _gear_ratio_by_contact(result: dict) -> dict:
+    """Mean predicted gr / θ_const while the gears are in contact and while they are not."""
+    windows = result["windows"]
+    contact = windows.extras.get("contact")
+    if contact is None:
+        return {}
+    index = result["predictor"].model.parameter_index("gr")
+    theta = result["theta_half"][:, ::2, index]  # at the state samples
+    ratio = theta / float(np.asarray(result["predictor"].theta_const)[index])
+    engaged = contact > 0.5
+    return {"in_contact": float(ratio[engaged].mean()),
+            "out_of_contact": float(ratio[~engaged].mean()),
+            "fraction_out_of_contact": float((~engaged).mean())}
+
+
 def _paired(results: dict) -> dict:
     """Per-window win rate of HyperPM against every other predictor (same test windows)."""
     if "hyperpm" not in results:
@@ -256,6 +278,26 @@ def _report(payload: dict, metrics: dict, figures: list[Path], notes: list[str],
         "",
     ]
     lines += _checks(pred)
+    gr = payload.get("hyperpm_gear_ratio_by_contact")
+    if gr:
+        lines += ["", f"HyperPM's predicted gear ratio relative to θ_const, averaged over all "
+                  f"test windows: {gr['in_contact']:.3f} while the gears are in contact, "
+                  f"{gr['out_of_contact']:.3f} while they are not "
+                  f"({100 * gr['fraction_out_of_contact']:.0f} % of the samples). In the "
+                  "paper's figure gr drops towards 0 in free play."]
+        if gr["out_of_contact"] > gr["in_contact"] - 0.1:
+            lines += ["", "**Not reproduced: the gear ratio does not drop in free play** in "
+                      "this run. HyperPM's gains come from modulating the other parameters "
+                      "(m, l, b; see `figures/hyperpm_parameters.png`). A plausible reason: "
+                      "the constant model's m and l describe the inertia of link *and* motor "
+                      "rotor together, so while the gears are apart the link alone differs in "
+                      "inertia and in the gravity term, and gr → 0 alone is not the best "
+                      "correction; the L1 penalty n_reg also charges |Δ| = 1 for it. Longer "
+                      "training (`--preset paper`) may change this; we have not run it."]
+    val = payload.get("validation_error", {})
+    if val:
+        lines += ["", "Best validation error (model selection; validation stride 50): "
+                  + ", ".join(f"`{n}` {v:.4g}" for n, v in val.items()) + "."]
     if payload.get("paired"):
         lines += ["", "Paired comparison on the same test windows — fraction of windows where "
                   "`hyperpm`'s error is lower: " + ", ".join(

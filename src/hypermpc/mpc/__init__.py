@@ -1,0 +1,18 @@
+"""Model predictive control: describe the OCP once, build a solver once, call it often.
+
+Stage-wise parameters θ_0 … θ_{N−1} (HyperMPC) are inputs of the built solver, so changing
+them never rebuilds anything and costs the same as constant parameters.
+"""
+
+from hypermpc.mpc.ocp import OCP
+from hypermpc.mpc.solver import (
+    METHODS,
+    MPCSolveError,
+    MPCSolver,
+    Plan,
+    SolveStatus,
+    build_solver,
+)
+
+__all__ = ["OCP", "Plan", "SolveStatus", "MPCSolveError", "MPCSolver", "build_solver",
+           "METHODS"]

@@ -1,0 +1,260 @@
+"""The optimal control problem, described once: model, horizon, costs, bounds, parameters.
+
+An :class:`OCP` is a *description* (the acados/rockit habit): it holds no solver. It is
+built into a solver once by :func:`hypermpc.mpc.build_solver`, which is then called many
+times with new initial states, parameter trajectories and references.
+
+Transcription (shared by every solver method): direct multiple shooting with ``N =
+n_nodes`` intervals of length ``dt``, one RK4 step per interval of the *same* model
+definition used in training (:meth:`DynamicsModel.f_casadi` through
+:func:`hypermpc.integrate.rk4_step`), the control held over the interval (zero-order hold).
+
+Parameter timing in the MPC: θ_k is held constant over interval ``k`` (the RK4 step ``k``
+uses θ_k at its start, midpoint and end). Training samples θ at each step's start, midpoint
+and end (SPEC §5); with the MPC step equal to the training step the difference is the
+variation of θ within one step, which the B-spline parameter trajectory keeps small. To feed
+a HyperPM trajectory, sample it at the interval starts ``t_k = k·dt`` (or midpoints).
+
+Objective: ``Σ_{k<N} ℓ(x_k, u_k, x_ref_k) + ℓ_N(x_N, x_ref_N)``, with no ``dt`` scaling (put
+``dt`` into ``ℓ`` if a time-integral cost is wanted). Node 0 is fixed to the measured state
+``x0``; the state box applies at nodes ``1 … N`` (as in acados, so that a measured state
+slightly outside the box does not make the problem infeasible), the control box at every
+interval.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from hypermpc.integrate import rk4_step
+from hypermpc.models._base import DynamicsModel
+
+__all__ = ["OCP"]
+
+StageCost = Callable[[Any, Any, Any], Any]
+"""``stage_cost(x [nx], u [nu], x_ref [nx]) -> scalar`` on CasADi SX columns."""
+TerminalCost = Callable[[Any, Any], Any]
+"""``terminal_cost(x [nx], x_ref [nx]) -> scalar`` on CasADi SX columns."""
+
+
+def _bound(value, size: int, default: float, name: str) -> np.ndarray:
+    """A read-only float bound vector of ``size`` entries, ``default`` when None."""
+    if value is None:
+        arr = np.full(size, default)
+    else:
+        arr = np.array(value, dtype=float)
+        if arr.ndim == 0:
+            arr = np.full(size, float(arr))
+        elif arr.shape != (size,):
+            raise ValueError(f"OCP.{name}: expected {size} values (or one scalar), got shape "
+                             f"{arr.shape}")
+        if np.isnan(arr).any():
+            raise ValueError(f"OCP.{name} contains NaN; use ±inf for an absent bound")
+    arr.setflags(write=False)
+    return arr
+
+
+def _check_scalar_cost(cost, args, name: str) -> None:
+    try:
+        value = ca.SX(cost(*args))
+    except Exception as err:
+        raise ValueError(
+            f"OCP.{name} must accept CasADi SX columns and return a scalar CasADi expression; "
+            f"calling it on symbols failed with {type(err).__name__}: {err}"
+        ) from err
+    if value.shape != (1, 1):
+        raise ValueError(f"OCP.{name} must return a scalar, got shape {value.shape}; "
+                         "sum the terms (e.g. with ca.sumsqr or ca.bilin)")
+
+
+@dataclass(frozen=True, eq=False)
+class OCP:
+    """A multiple-shooting optimal control problem on a :class:`DynamicsModel`.
+
+    Attributes:
+        model: the analytic model ``ẋ = f(x, u, θ)``.
+        n_nodes: number of shooting intervals ``N`` (the plan has ``N + 1`` states).
+        dt: interval length in seconds (one RK4 step per interval).
+        stage_cost: ``ℓ(x [nx], u [nu], x_ref [nx]) -> scalar`` CasADi expression. The
+            real-time solvers use its Hessian as the Gauss–Newton Hessian, so it should be
+            convex in ``(x, u)`` (e.g. quadratic).
+        terminal_cost: ``ℓ_N(x [nx], x_ref [nx]) -> scalar`` CasADi expression.
+        x_lower, x_upper: state box ``[nx]`` (±inf or None for none), nodes ``1 … N``.
+        u_lower, u_upper: control box ``[nu]`` (±inf or None for none), every interval.
+        stage_parameters: True: one parameter vector θ_k per interval (HyperMPC, θ given
+            as ``[N, P]``); False: one θ ``[P]`` for the whole horizon.
+    """
+
+    model: DynamicsModel
+    n_nodes: int
+    dt: float
+    stage_cost: StageCost = field(repr=False)
+    terminal_cost: TerminalCost = field(repr=False)
+    x_lower: Any = None
+    x_upper: Any = None
+    u_lower: Any = None
+    u_upper: Any = None
+    stage_parameters: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, DynamicsModel):
+            raise TypeError(f"OCP.model must be a DynamicsModel, got {type(self.model).__name__}")
+        if isinstance(self.n_nodes, bool) or not isinstance(self.n_nodes, int | np.integer) \
+                or self.n_nodes < 1:
+            raise ValueError(f"OCP.n_nodes must be a positive integer (the number of shooting "
+                             f"intervals N), got {self.n_nodes!r}")
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"OCP.dt must be a positive finite step in seconds, got {self.dt!r}")
+        nx, nu = self.model.nx, self.model.nu
+        for name, size, default in (("x_lower", nx, -np.inf), ("x_upper", nx, np.inf),
+                                    ("u_lower", nu, -np.inf), ("u_upper", nu, np.inf)):
+            object.__setattr__(self, name, _bound(getattr(self, name), size, default, name))
+        for kind, lower, upper, names in (("x", self.x_lower, self.x_upper,
+                                           self.model.state_names),
+                                          ("u", self.u_lower, self.u_upper,
+                                           self.model.control_names)):
+            bad = np.flatnonzero(lower > upper)
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(f"OCP.{kind}_lower[{i}] = {lower[i]} exceeds "
+                                 f"OCP.{kind}_upper[{i}] = {upper[i]} ({names[i]!r}); "
+                                 "the problem would be infeasible for every initial state")
+        if not callable(self.stage_cost) or not callable(self.terminal_cost):
+            raise TypeError("OCP.stage_cost and OCP.terminal_cost must be callables on CasADi "
+                            "SX columns, e.g. lambda x, u, r: ca.sumsqr(x - r) + ca.sumsqr(u)")
+        x, u, r = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("x_ref", nx)
+        _check_scalar_cost(self.stage_cost, (x, u, r), "stage_cost")
+        _check_scalar_cost(self.terminal_cost, (x, r), "terminal_cost")
+
+    # --- sizes ---------------------------------------------------------------------------
+    @property
+    def nx(self) -> int:
+        return self.model.nx
+
+    @property
+    def nu(self) -> int:
+        return self.model.nu
+
+    @property
+    def n_params(self) -> int:
+        return self.model.n_params
+
+    @property
+    def n_theta_rows(self) -> int:
+        """Rows of θ the problem takes: ``N`` with stage parameters, else 1."""
+        return self.n_nodes if self.stage_parameters else 1
+
+    # --- dynamics ------------------------------------------------------------------------
+    @cached_property
+    def discrete_dynamics(self) -> ca.Function:
+        """``F(x [nx], u [nu], θ [P]) -> x⁺ [nx]``: one RK4 step of ``dt``, θ held over it."""
+        x = ca.SX.sym("x", self.nx)
+        u = ca.SX.sym("u", self.nu)
+        th = ca.SX.sym("theta", self.n_params)
+        x_next = rk4_step(self.model.f_casadi, x, u, th, th, th, self.dt)
+        return ca.Function(f"{self.model.name}_rk4", [x, u, th], [x_next],
+                           ["x", "u", "theta"], ["x_next"])
+
+    @cached_property
+    def _simulator(self) -> ca.Function:
+        # mapaccum: one CasADi call for the whole horizon instead of N Python-level calls.
+        return self.discrete_dynamics.mapaccum("simulate", self.n_nodes)
+
+    def theta_stages(self, theta, where: str = "theta") -> np.ndarray:
+        """Validate θ and return it as ``[N, P]`` (``[P]`` is held over the horizon).
+
+        Args:
+            theta: ``[P]`` or ``[N, P]`` parameters (model units).
+            where: argument name for error messages.
+
+        Raises:
+            ValueError: wrong shape or non-finite values.
+        """
+        arr = np.asarray(theta, dtype=float)
+        n, p = self.n_nodes, self.n_params
+        if arr.shape == (p,):
+            arr = np.broadcast_to(arr, (n, p))
+        elif arr.shape != (n, p):
+            raise ValueError(f"{where}: expected shape ({p},) or ({n}, {p}) (N = {n} intervals,"
+                             f" parameters {list(self.model.parameter_names)}), got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{where} contains NaN or inf")
+        return arr
+
+    def simulate(self, x0, controls, theta) -> np.ndarray:
+        """Shooting trajectory of a fixed control sequence (the OCP's own discretisation).
+
+        Args:
+            x0: initial state ``[nx]``.
+            controls: ``[N, nu]``, ``controls[k]`` held over interval ``k``.
+            theta: ``[P]`` or ``[N, P]``; θ_k is used on interval ``k`` only, so a change
+                of θ_k changes the states from node ``k + 1`` on.
+
+        Returns:
+            ``[N + 1, nx]`` states, row 0 is ``x0``.
+        """
+        x0 = np.asarray(x0, dtype=float).reshape(self.nx)
+        u = np.asarray(controls, dtype=float).reshape(self.n_nodes, self.nu)
+        th = self.theta_stages(theta)
+        traj = np.asarray(self._simulator(x0, u.T, th.T)).T
+        return np.vstack([x0[None], traj])
+
+    # --- transcription -------------------------------------------------------------------
+    @cached_property
+    def transcription(self) -> _Transcription:
+        """The multiple-shooting NLP in CasADi SX (built once per OCP, shared by solvers)."""
+        return _Transcription.build(self)
+
+
+@dataclass(frozen=True, eq=False)
+class _Transcription:
+    """Decision vector ``w = [x_0, u_0, x_1, u_1, …, x_N]`` (the stage-wise order HPIPM needs).
+
+    Attributes:
+        w: decision variables, SX ``[n_w]``.
+        theta: parameters, SX ``[P · rows]`` (row-major ``[rows, P]`` flattened).
+        x_ref: references, SX ``[(N + 1) · nx]`` (row-major ``[N + 1, nx]`` flattened).
+        gaps: shooting gaps ``F(x_k, u_k, θ_k) − x_{k+1}``, SX ``[N · nx]``.
+        objective: scalar SX.
+        w_lower, w_upper: box on ``w`` without the initial-state constraint, ``[n_w]``.
+    """
+
+    w: ca.SX
+    theta: ca.SX
+    x_ref: ca.SX
+    gaps: ca.SX
+    objective: ca.SX
+    w_lower: np.ndarray
+    w_upper: np.ndarray
+
+    @staticmethod
+    def build(ocp: OCP) -> _Transcription:
+        n, nx, nu, p = ocp.n_nodes, ocp.nx, ocp.nu, ocp.n_params
+        xs = [ca.SX.sym(f"x_{k}", nx) for k in range(n + 1)]
+        us = [ca.SX.sym(f"u_{k}", nu) for k in range(n)]
+        theta = ca.SX.sym("theta", p, ocp.n_theta_rows)
+        x_ref = ca.SX.sym("x_ref", nx, n + 1)
+        step = ocp.discrete_dynamics
+        gaps, objective = [], 0
+        for k in range(n):
+            th = theta[:, k if ocp.stage_parameters else 0]
+            gaps.append(step(xs[k], us[k], th) - xs[k + 1])
+            objective += ocp.stage_cost(xs[k], us[k], x_ref[:, k])
+        objective += ocp.terminal_cost(xs[n], x_ref[:, n])
+        w = ca.vertcat(*[v for k in range(n) for v in (xs[k], us[k])], xs[n])
+        node = np.concatenate([ocp.x_lower, ocp.u_lower]), np.concatenate([ocp.x_upper,
+                                                                           ocp.u_upper])
+        w_lower = np.concatenate([np.tile(node[0], n), ocp.x_lower])
+        w_upper = np.concatenate([np.tile(node[1], n), ocp.x_upper])
+        # Node 0 is fixed to x0 by the solvers; the state box starts at node 1.
+        w_lower[:nx], w_upper[:nx] = -np.inf, np.inf
+        w_lower.setflags(write=False)
+        w_upper.setflags(write=False)
+        return _Transcription(w, ca.vec(theta), ca.vec(x_ref), ca.vertcat(*gaps),
+                              ca.SX(objective), w_lower, w_upper)
