@@ -9,10 +9,9 @@ from __future__ import annotations
 import json
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
-
 from _common import HORIZON, median_ms, paper_hyperpm, random_windows
+
 from hypermpc.bspline import basis_matrix
 
 

@@ -10,8 +10,8 @@ import time
 
 import jax
 import numpy as np
-
 from _common import HORIZON, median_ms, paper_hyperpm, random_windows
+
 from hypermpc.training.core import (
     Batch,
     make_optimizer,
