@@ -30,7 +30,8 @@ def _hyperpm(key=0, n=10, band=3, delta_max=0.75, eac=False, scale_weights=1.0):
                         delta_max=delta_max, sigma_robust=0.2, band=band,
                         use_planned_controls=not eac)
     model = build_predictor(PredictorSpec("hyperpm", "long", 8, 0.05, cfg), PENDULUM, NORM,
-                            horizon=H, theta_init=THETA0, key=jax.random.PRNGKey(key))
+                            horizon=H, theta_init=THETA0, key=jax.random.PRNGKey(key),
+                            dtype=jnp.float64)
     if scale_weights != 1.0:  # large random weights so the outputs are far from θ_const
         leaves, tree = jax.tree_util.tree_flatten(eqx.filter(model, eqx.is_inexact_array))
         keys = jax.random.split(jax.random.PRNGKey(key + 1), len(leaves))
@@ -134,7 +135,7 @@ def test_eac_ignores_planned_controls():
 ], ids=lambda s: s.name)
 def test_baselines_start_at_theta_init_and_are_constant(spec):
     model = build_predictor(spec, PENDULUM, NORM, horizon=H, theta_init=THETA0,
-                            key=jax.random.PRNGKey(0))
+                            key=jax.random.PRNGKey(0), dtype=jnp.float64)
     cp, dev = model(*_inputs(1))
     assert cp.shape[0] == 1 and model.n_control_points == 1
     assert_close(cp[0, :5], THETA0, rtol=1e-3)

@@ -11,6 +11,7 @@ from hypermpc.data import load_dataset, make_windows, split_episodes
 from hypermpc.models import PENDULUM
 from hypermpc.predictors import HistoryNormaliser, PredictorSpec, build_predictor
 from hypermpc.systems.pendulum.experiment import generate_pendulum_data
+from hypermpc.systems.pendulum.sim import MOTOR_INERTIA
 from hypermpc.training import checkpoint as ckpt
 from hypermpc.training.trainer import TrainConfig, TrainingDiverged, evaluate_windows, fit, to_batch
 
@@ -46,10 +47,16 @@ def test_const_l_reaches_near_zero_error_without_backlash(no_backlash_windows, t
                                    weights=np.ones(2))
     assert np.mean(initial) > 0.05
     assert np.mean(final) < 2e-3 * np.mean(initial), (np.mean(initial), np.mean(final))
-    # the rod's b/m and gr/m ratios are identifiable: simulator b = 0.05, gr = 1 per unit m
+    # The identified parameters are the physical ones: the rod (m = 1, l = 0.5, r = 0.01)
+    # turns with the motor rotor I_m, so I = m (l²/3 + r²/4) + I_m and the model's
+    # gravity term 3g / (2 l_model) equals m g (l/2) / I, its input gain 3 gr / (m l_model²)
+    # equals 1 / I (only gr/m is identifiable), and b/m = 0.05 l_model² / (3 I).
+    inertia = 1.0 * (0.5**2 / 3 + 0.01**2 / 4) + MOTOR_INERTIA
+    l_model = 3 * 9.81 / (2 * 9.81 * 0.25 / inertia)
     theta = np.asarray(result.predictor.theta_const)
-    assert abs(theta[1] - 0.5) < 0.02  # link length
-    assert abs(theta[4] / theta[0] - 1.0) < 0.05
+    assert abs(theta[1] - l_model) < 0.01 * l_model
+    assert abs(theta[4] / theta[0] - l_model**2 / (3 * inertia)) < 0.03 * l_model**2 / (3 * inertia)
+    assert abs(theta[2] / theta[0] - 0.05 * l_model**2 / (3 * inertia)) < 0.1 * 0.08
 
 
 def test_best_epoch_is_selected_and_checkpoint_round_trips(no_backlash_windows, tmp_path):

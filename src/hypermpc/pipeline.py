@@ -22,6 +22,7 @@ from hypermpc.data import (
 )
 from hypermpc.evaluation.metrics import prediction_metrics
 from hypermpc.predictors import HistoryNormaliser, Predictor, build_predictor
+from hypermpc.predictors.specs import float_dtype
 from hypermpc.systems.registry import ExperimentPreset, SystemDef, get_system
 from hypermpc.training import checkpoint as ckpt
 from hypermpc.training.trainer import TrainResult, evaluate_windows, fit, to_batch
@@ -143,7 +144,7 @@ def evaluate_runs(data_path: str | Path, run_dirs: list[str | Path], *, split: s
                              f"{data_path}; evaluate on the dataset the run was trained on")
         windows = split_windows(dataset, ids, preset, split)
         errors, predicted, theta_half = evaluate_windows(
-            predictor, to_batch(windows), dt=config["sample_time"],
+            predictor, to_batch(windows, float_dtype(predictor)), dt=config["sample_time"],
             weights=np.asarray(config["state_weights"]))
         name = config["predictor"]["name"]
         results[name] = {"errors": errors, "predicted": predicted, "theta_half": theta_half,

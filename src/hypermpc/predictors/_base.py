@@ -125,7 +125,8 @@ class GRUEncoder(eqx.Module):
         def body(h, x):
             return self.cell(x, h), None
 
-        h0 = jnp.zeros((self.cell.hidden_size,), features.dtype)
+        dtype = jnp.result_type(features.dtype, self.cell.weight_hh.dtype)
+        h0 = jnp.zeros((self.cell.hidden_size,), dtype)
         h, _ = jax.lax.scan(body, h0, features)
         return h
 

@@ -168,7 +168,7 @@ class HyperPMPredictor(Predictor):
         if training and self.sigma_robust > 0:
             if key is None:
                 raise ValueError("HyperPM needs a PRNG key in training mode (σ_robust noise)")
-            noise = 1.0 + self.sigma_robust * jax.random.normal(key, points.shape)
+            noise = 1.0 + self.sigma_robust * jax.random.normal(key, points.shape, points.dtype)
             noise = noise.at[0].set(1.0)  # the first point is not perturbed (reference §1.3)
             points = points * noise
         return points

@@ -10,7 +10,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from hypermpc.models import DynamicsModel
@@ -27,6 +29,8 @@ __all__ = [
     "ResidualConfig",
     "PredictorSpec",
     "build_predictor",
+    "cast_floats",
+    "float_dtype",
 ]
 
 PREDICTOR_NAMES = ("const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm", "hyperpm_eac")
@@ -128,7 +132,7 @@ class PredictorSpec:
 
 def build_predictor(spec: PredictorSpec, model: DynamicsModel, normaliser: HistoryNormaliser,
                     *, horizon: int, theta_init: np.ndarray | None = None,
-                    key: jax.Array) -> Predictor:
+                    key: jax.Array, dtype=jnp.float32) -> Predictor:
     """Build the module for ``spec``.
 
     Args:
@@ -139,7 +143,27 @@ def build_predictor(spec: PredictorSpec, model: DynamicsModel, normaliser: Histo
         theta_init: ``[P]`` initial physical parameters (the trained ``const_l`` for the
             models that start from it); the model's nominal values if None.
         key: PRNG key for the initial weights.
+        dtype: floating dtype of every array of the module (float32 for training speed;
+            float64 for tight numerical checks). Training casts its data to it.
     """
+    return cast_floats(_build(spec, model, normaliser, horizon, theta_init, key), dtype)
+
+
+def cast_floats(module, dtype):
+    """Cast every floating-point array of a module to ``dtype`` (others unchanged)."""
+    return jax.tree_util.tree_map(
+        lambda leaf: leaf.astype(dtype) if eqx.is_inexact_array(leaf) else leaf, module)
+
+
+def float_dtype(module):
+    """The floating dtype of a module's arrays (float32 if it has none)."""
+    for leaf in jax.tree_util.tree_leaves(module):
+        if eqx.is_inexact_array(leaf):
+            return leaf.dtype
+    return jnp.float32
+
+
+def _build(spec, model, normaliser, horizon, theta_init, key) -> Predictor:
     theta = model.nominal if theta_init is None else model.check_theta(theta_init,
                                                                        "theta_init")
     arch = spec.architecture

@@ -68,6 +68,7 @@ def predict_batch(predictor: Predictor, batch: Batch, basis: jax.Array, dt: floa
         half-step parameters ``[B, 2·n_steps + 1, P]``, or ``[B, 1, P]`` for predictors with
         one control point (constant over the horizon).
     """
+    dt = float(dt)  # a NumPy float64 would promote float32 states under x64
     n_batch = batch.states.shape[0]
     keys = (jax.random.split(key, n_batch) if key is not None
             else jnp.zeros((n_batch, 2), jnp.uint32))
@@ -143,14 +144,16 @@ def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarra
     trainable_filter(predictor))``. The loss is the weighted MSE over the first
     ``n_steps + 1`` states plus ``n_reg · mean|deviation|`` (reference §2.3).
     """
-    basis = jnp.asarray(basis, jnp.float32)
-    weights = jnp.asarray(weights, jnp.float32)
+    basis = np.asarray(basis)
+    weights = np.asarray(weights)
 
     def loss_fn(params, static, batch, key):
         predictor = eqx.combine(params, static)
-        pred, dev, _ = predict_batch(predictor, batch, basis, dt, n_steps, key=key,
+        dtype = batch.states.dtype  # constants follow the data (float32 or float64)
+        basis_, weights_ = jnp.asarray(basis, dtype), jnp.asarray(weights, dtype)
+        pred, dev, _ = predict_batch(predictor, batch, basis_, dt, n_steps, key=key,
                                      training=True, unroll=unroll)
-        mse = jnp.mean(window_errors(pred, batch.states[:, : n_steps + 1], weights))
+        mse = jnp.mean(window_errors(pred, batch.states[:, : n_steps + 1], weights_))
         reg = n_reg * jnp.mean(jnp.abs(dev))
         return mse + reg, (mse, reg)
 
@@ -168,13 +171,16 @@ def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarra
 
 def make_eval_fn(*, basis: np.ndarray, dt: float, n_steps: int, weights: np.ndarray):
     """Jitted ``(predictor, batch) -> (window errors [B], states [B, H, nx], theta_half)``."""
-    basis = jnp.asarray(basis, jnp.float32)
-    weights = jnp.asarray(weights, jnp.float32)
+    basis = np.asarray(basis)
+    weights = np.asarray(weights)
 
     @eqx.filter_jit
     def evaluate(predictor, batch):
-        pred, _, theta_half = predict_batch(predictor, batch, basis, dt, n_steps)
-        return window_errors(pred, batch.states[:, : n_steps + 1], weights), pred, theta_half
+        dtype = batch.states.dtype
+        pred, _, theta_half = predict_batch(predictor, batch, jnp.asarray(basis, dtype), dt,
+                                            n_steps)
+        errors = window_errors(pred, batch.states[:, : n_steps + 1], jnp.asarray(weights, dtype))
+        return errors, pred, theta_half
 
     return evaluate
 

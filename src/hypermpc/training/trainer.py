@@ -22,6 +22,7 @@ import numpy as np
 from hypermpc._io import atomic_write_json
 from hypermpc.data import Windows
 from hypermpc.predictors import Predictor, PredictorSpec
+from hypermpc.predictors.specs import float_dtype
 from hypermpc.training import checkpoint as ckpt
 from hypermpc.training.core import (
     Batch,
@@ -89,9 +90,9 @@ class TrainResult:
     train_seconds: float = 0.0
 
 
-def to_batch(windows: Windows) -> Batch:
-    """Move windows to the device as float32."""
-    return Batch(*(jnp.asarray(a, jnp.float32) for a in (
+def to_batch(windows: Windows, dtype=jnp.float32) -> Batch:
+    """Move windows to the device in ``dtype`` (the predictor's, see ``float_dtype``)."""
+    return Batch(*(jnp.asarray(a, dtype) for a in (
         windows.history_states, windows.history_controls, windows.controls, windows.states)))
 
 
@@ -149,7 +150,8 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
     horizon = train.states.shape[1]
     n_steps = 1 if spec.mode == "single" else horizon - 1
     basis = parameter_basis(predictor.n_control_points, horizon - 1)
-    train_data, val_data = to_batch(train), to_batch(val)
+    dtype = float_dtype(predictor)
+    train_data, val_data = to_batch(train, dtype), to_batch(val, dtype)
     n_train = len(train)
     batch_size = min(spec.batch_size, n_train)
     steps = n_train // batch_size  # drop the last partial batch (fixed shapes, one compile)
