@@ -147,3 +147,21 @@ def test_spec_round_trip():
     assert PredictorSpec.from_dict(spec.to_dict()) == spec
     with pytest.raises(ValueError, match="mode"):
         PredictorSpec("x", "medium", 4)
+
+
+def test_parameter_trajectory_fn_matches_the_spline_and_extends_with_theta_const():
+    from hypermpc import bspline
+    from hypermpc.predictors.inference import parameter_trajectory_fn
+
+    model = _hyperpm(scale_weights=0.7)
+    hs, hc, pc = _inputs(3)
+    horizon = (H - 1) * 0.01
+    times = np.arange(120) * 0.0073  # another step size, past the trained horizon too
+    theta = parameter_trajectory_fn(model, times, horizon)(hs, hc, pc)
+    cp, _ = model(hs, hc, pc)
+    expected = bspline.parameter_trajectory(np.asarray(cp), times, horizon,
+                                            np.asarray(model.theta_const))
+    assert_close(theta, expected, rtol=1e-9, atol=1e-12)
+    assert (times > horizon).any()
+    assert_close(theta[times > horizon], np.tile(model.theta_const, ((times > horizon).sum(),
+                                                                     1)))
