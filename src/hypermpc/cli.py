@@ -7,7 +7,9 @@ from pathlib import Path
 
 import click
 
-SYSTEM_NAMES = ("pendulum",)
+SYSTEM_NAMES = ("pendulum", "f1tenth")
+SIMULATED = ("pendulum",)
+"""Systems with a built-in simulator (``generate``); ``reproduce`` exists for these so far."""
 
 
 def _progress_factory(desc: str):
@@ -36,7 +38,7 @@ def main() -> None:
 
 
 @main.command()
-@click.argument("system", type=click.Choice(SYSTEM_NAMES))
+@click.argument("system", type=click.Choice(SIMULATED))
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
               help="Folder for episodes.parquet and schema.json.")
 @click.option("--episodes", default=360, show_default=True, type=click.IntRange(min=1),
@@ -62,7 +64,8 @@ def generate(system: str, out_dir: str, episodes: int, seed: int, no_backlash: b
               type=click.Choice(["const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm",
                                  "hyperpm_eac"]), help="Predictor to train (SPEC §4).")
 @click.option("--data", "data_dir", required=True, type=click.Path(exists=True),
-              help="Dataset folder (with schema.json/.toml) or schema file.")
+              help="Dataset folder (with schema.json/.toml) or schema file; for f1tenth "
+              "the CSV log (../shared/data/f1tenth/lab_rss1_test.csv).")
 @click.option("--out", "run_dir", required=True, type=click.Path(file_okay=False),
               help="Run directory for checkpoints and logs.")
 @click.option("--preset", default="quick", show_default=True,
@@ -124,7 +127,7 @@ def evaluate(data_dir, run_dirs, split, json_out):
 
 
 @main.command()
-@click.argument("system", type=click.Choice(SYSTEM_NAMES))
+@click.argument("system", type=click.Choice(SIMULATED))
 @click.option("--preset", default="quick", show_default=True,
               type=click.Choice(["quick", "paper", "tiny"]),
               help="quick: ≤ 20 min on 2 CPU cores; paper: the paper's settings (hours).")

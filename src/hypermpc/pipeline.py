@@ -40,8 +40,11 @@ def load_system_data(system: SystemDef, data_path: str | Path, preset: Experimen
     Raises:
         DataError: if the data cannot be loaded or lacks episodes of the fixed split.
     """
-    dataset = load_dataset(data_path, system.model,
-                           min_length=preset.history + preset.horizon)
+    min_length = preset.history + preset.horizon
+    if system.load_data is not None:
+        dataset = system.load_data(data_path, min_length)
+    else:
+        dataset = load_dataset(data_path, system.model, min_length=min_length)
     if system.fixed_split is not None:
         missing = sorted({i for ids in system.fixed_split.values() for i in ids}
                          - set(dataset.ids))

@@ -79,6 +79,9 @@ class SystemDef:
         paper_prediction: the paper's prediction errors by predictor name.
         fixed_split: episode ids per split (``train``/``val``/``test``) for datasets with a
             published split; None splits 70/20/10 by episode with the preset's seed.
+        load_data: ``load_data(path, min_length) -> Dataset`` for systems whose logs come
+            in a fixed format without a schema file (the F1TENTH CSV); None: ``path`` is a
+            dataset folder or schema file (SPEC §8).
     """
 
     name: str
@@ -89,6 +92,7 @@ class SystemDef:
     reference: str = "const_s"
     paper_prediction: dict[str, float] = field(default_factory=dict)
     fixed_split: dict[str, list[str]] | None = None
+    load_data: Callable | None = None
 
     def preset(self, name: str) -> ExperimentPreset:
         try:
@@ -107,8 +111,9 @@ def register_system(system: SystemDef) -> SystemDef:
 
 
 def get_system(name: str) -> SystemDef:
-    if not SYSTEMS:
-        import hypermpc.systems.pendulum.experiment  # noqa: F401  (registers itself)
+    if not SYSTEMS:  # the system modules register themselves on import
+        import hypermpc.systems.f1tenth.experiment  # noqa: F401
+        import hypermpc.systems.pendulum.experiment  # noqa: F401
     try:
         return SYSTEMS[name]
     except KeyError:
