@@ -64,12 +64,12 @@ PAPER = ExperimentPreset(name="paper", train=TrainConfig(epochs=2000),
                          predictors=PAPER_PREDICTORS, n_episodes=0, **_WINDOWS)
 
 QUICK = ExperimentPreset(
-    name="quick", train=TrainConfig(epochs=40, steps_per_epoch=100, lr=5e-3,
-                                    lr_schedule="cosine"),
+    name="quick", train=TrainConfig(epochs=200, lr=5e-3, lr_schedule="cosine"),
     predictors=PAPER_PREDICTORS, n_episodes=0,
-    steps={"const_l": (20, 100), "const_s": (20, 100), "hd_s": (20, 100)}, **_WINDOWS)
-"""The paper's architectures with 4000 steps per long-horizon network model (the ten
-training runs give ≈ 290 windows, so that is ≈ 1400 epochs at batch 128)."""
+    steps={"const_l": (60, None), "const_s": (60, None), "hd_s": (60, None)}, **_WINDOWS)
+"""The paper's architectures and windows with 200 epochs (the ten training runs give
+≈ 2300 windows: ≈ 18 steps per epoch at batch 128, 9 at 256) instead of 2000, and a
+cosine learning-rate decay from 5e-3."""
 
 TINY = ExperimentPreset(
     name="tiny", train=TrainConfig(epochs=2, steps_per_epoch=3, lr=2e-3),
