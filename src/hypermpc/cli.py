@@ -47,7 +47,7 @@ def main() -> None:
 @click.option("--no-backlash", is_flag=True,
               help="Simulate the pendulum without backlash (sanity-check data).")
 def generate(system: str, out_dir: str, episodes: int, seed: int, no_backlash: bool) -> None:
-    """Simulate a dataset for SYSTEM in the user-data format (episodes.parquet + schema.json)."""
+    """Simulate a dataset for SYSTEM (episodes.parquet + schema.json, the user-data format)."""
     import time
 
     from hypermpc.systems.registry import get_system
@@ -62,7 +62,8 @@ def generate(system: str, out_dir: str, episodes: int, seed: int, no_backlash: b
 @click.argument("system", type=click.Choice(SYSTEM_NAMES))
 @click.option("--model", "predictor", required=True,
               type=click.Choice(["const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm",
-                                 "hyperpm_eac"]), help="Predictor to train (see the README's table of predictors).")
+                                 "hyperpm_eac"]),
+              help="Predictor to train (see the README's table of predictors).")
 @click.option("--data", "data_dir", required=True, type=click.Path(exists=True),
               help="Dataset folder (with schema.json/.toml) or schema file; for f1tenth "
               "the CSV log (../shared/data/f1tenth/lab_rss1_test.csv).")
