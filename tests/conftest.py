@@ -3,8 +3,12 @@
 import jax
 import numpy as np
 import pytest
+from hypothesis import settings
 
 jax.config.update("jax_enable_x64", True)
+# Property tests draw the same examples on every run: CI results do not depend on luck.
+settings.register_profile("hypermpc", derandomize=True, deadline=None)
+settings.load_profile("hypermpc")
 
 
 def assert_close(actual, expected, *, atol=0.0, rtol=1e-10, what=""):
