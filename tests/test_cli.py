@@ -97,3 +97,16 @@ def test_reproduce_tiny_writes_results_report_and_figures(runner, data_dir, tmp_
     assert "0.447" in report and "`hyperpm`" in report  # the paper's number beside ours
     for png in ("prediction_rollouts.png", "hyperpm_parameters.png"):
         assert (out / "figures" / png).stat().st_size > 10_000
+
+
+def test_every_system_is_registered_whatever_was_imported_first():
+    # Regression: importing one system's module directly used to hide the others.
+    import subprocess
+    import sys
+
+    code = ("import hypermpc.systems.pendulum.experiment\n"
+            "from hypermpc.systems.registry import get_system\n"
+            "print(get_system('f1tenth').model.name, get_system('pendulum').model.name)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.split() == ["single_track", "pendulum"]

@@ -111,9 +111,11 @@ def register_system(system: SystemDef) -> SystemDef:
 
 
 def get_system(name: str) -> SystemDef:
-    if not SYSTEMS:  # the system modules register themselves on import
-        import hypermpc.systems.f1tenth.experiment  # noqa: F401
-        import hypermpc.systems.pendulum.experiment  # noqa: F401
+    # The system modules register themselves on import (cached after the first call);
+    # import all of them, not only when SYSTEMS is empty: importing one directly elsewhere
+    # must not hide the others.
+    import hypermpc.systems.f1tenth.experiment  # noqa: F401
+    import hypermpc.systems.pendulum.experiment  # noqa: F401
     try:
         return SYSTEMS[name]
     except KeyError:
