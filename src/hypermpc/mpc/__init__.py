@@ -4,6 +4,7 @@ Stage-wise parameters θ_0 … θ_{N−1} (HyperMPC) are inputs of the built sol
 them never rebuilds anything and costs the same as constant parameters.
 """
 
+from hypermpc.mpc.buffers import HistoryBuffer, planned_controls
 from hypermpc.mpc.ocp import OCP
 from hypermpc.mpc.solver import (
     METHODS,
@@ -14,5 +15,5 @@ from hypermpc.mpc.solver import (
     build_solver,
 )
 
-__all__ = ["OCP", "Plan", "SolveStatus", "MPCSolveError", "MPCSolver", "build_solver",
-           "METHODS"]
+__all__ = ["HistoryBuffer", "planned_controls", "OCP", "Plan", "SolveStatus", "MPCSolveError",
+           "MPCSolver", "build_solver", "METHODS"]

@@ -1,0 +1,83 @@
+"""What HyperMPC feeds HyperPM each control step (Algorithm 1 of the paper).
+
+* :class:`HistoryBuffer` keeps the last ``T_o`` (state, control) pairs aligned exactly as
+  the training windows: at the step whose current state is ``x_i`` the history holds the
+  samples ``i - T_o … i - 1`` — the current state is *not* in it, and the control of each
+  row is the one applied from that row's state (``hypermpc.data.windows``).
+* :func:`planned_controls` turns the previous MPC plan into HyperPM's planned-control input:
+  shifted by one step (Algorithm 1: the first planned control has just been applied) and
+  resampled onto the training grid.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["HistoryBuffer", "planned_controls"]
+
+
+class HistoryBuffer:
+    """The last ``length`` states and controls, oldest first.
+
+    Args:
+        length: ``T_o``, the history length used in training.
+        initial_state: ``[nx]`` state the buffer is pre-filled with (the system is assumed
+            at rest there before the first step).
+        nu: number of controls; the pre-filled controls are zero.
+    """
+
+    def __init__(self, length: int, initial_state: np.ndarray, nu: int):
+        if length < 1:
+            raise ValueError(f"history length must be >= 1, got {length}")
+        initial_state = np.asarray(initial_state, dtype=float).reshape(-1)
+        self._states = np.tile(initial_state, (length, 1))
+        self._controls = np.zeros((length, nu))
+
+    def push(self, state: np.ndarray, control: np.ndarray) -> None:
+        """Record that ``control`` was applied from ``state`` (call after each step)."""
+        state = np.asarray(state, dtype=float).reshape(-1)
+        control = np.asarray(control, dtype=float).reshape(-1)
+        if state.shape != self._states.shape[1:] or control.shape != self._controls.shape[1:]:
+            raise ValueError(
+                f"push expects a state of shape {self._states.shape[1:]} and a control of "
+                f"shape {self._controls.shape[1:]}, got {state.shape} and {control.shape}")
+        self._states = np.concatenate([self._states[1:], state[None]])
+        self._controls = np.concatenate([self._controls[1:], control[None]])
+
+    @property
+    def states(self) -> np.ndarray:
+        """``[T_o, nx]`` states of the samples ``i - T_o … i - 1``."""
+        return self._states.copy()
+
+    @property
+    def controls(self) -> np.ndarray:
+        """``[T_o, nu]`` controls applied from those states."""
+        return self._controls.copy()
+
+
+def planned_controls(plan: np.ndarray, plan_dt: float, n_samples: int, sample_dt: float,
+                     shift: int = 1) -> np.ndarray:
+    """HyperPM's planned controls from the previous MPC plan.
+
+    Args:
+        plan: ``[M, nu]`` planned controls (or control-like states, e.g. the torque column
+            of the pendulum MPC's state plan) at times ``k·plan_dt`` of the previous solve.
+        plan_dt: the MPC's node spacing, s.
+        n_samples: ``H``, the number of planned-control samples HyperPM was trained with.
+        sample_dt: the training sample time, s.
+        shift: steps the plan is advanced (Algorithm 1: 1, the first control was applied).
+
+    Returns:
+        ``[H, nu]`` values at ``t_j = j·sample_dt`` of the current horizon, i.e. at
+        ``shift·plan_dt + t_j`` of the previous plan, linearly interpolated and held at the
+        plan's last value beyond its end.
+    """
+    plan = np.asarray(plan, dtype=float)
+    if plan.ndim == 1:
+        plan = plan[:, None]
+    if plan.shape[0] < 1:
+        raise ValueError("the plan is empty")
+    source = np.arange(plan.shape[0]) * plan_dt
+    target = shift * plan_dt + np.arange(n_samples) * sample_dt
+    return np.stack([np.interp(target, source, plan[:, c]) for c in range(plan.shape[1])],
+                    axis=-1)
