@@ -9,7 +9,7 @@ import click
 
 SYSTEM_NAMES = ("pendulum", "f1tenth")
 SIMULATED = ("pendulum",)
-"""Systems with a built-in simulator (``generate``); ``reproduce`` exists for these so far."""
+"""Systems with a built-in simulator (``generate``)."""
 
 
 def _progress_factory(desc: str):
@@ -128,14 +128,15 @@ def evaluate(data_dir, run_dirs, split, json_out):
 
 
 @main.command()
-@click.argument("system", type=click.Choice(SIMULATED))
+@click.argument("system", type=click.Choice(SYSTEM_NAMES))
 @click.option("--preset", default="quick", show_default=True,
               type=click.Choice(["quick", "paper", "tiny"]),
-              help="quick: ≤ 20 min on 2 CPU cores; paper: the paper's settings (hours).")
+              help="quick: minutes on 2 CPU cores; paper: the paper's settings (hours).")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
-              help="Output folder: results.json, report.md, figures/, runs/, data/.")
+              help="Output folder: results.json, report.md, figures/, runs/ (and data/).")
 @click.option("--data", "data_path", type=click.Path(exists=True), default=None,
-              help="Use this dataset instead of generating one.")
+              help="pendulum: use this dataset instead of generating one; f1tenth: the CSV "
+              "log (default: ../shared/data/f1tenth/lab_rss1_test.csv if present).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
 @click.option("--reuse-runs", is_flag=True,
               help="Keep predictors already trained to completion in OUT/runs with the same "
@@ -145,14 +146,20 @@ def evaluate(data_dir, run_dirs, split, json_out):
 def reproduce(system, preset, out_dir, data_path, seed, reuse_runs, workers):
     """Run a paper experiment end to end and write its report."""
     from hypermpc.data import DataError
-    from hypermpc.systems.pendulum.reproduce import reproduce_pendulum
 
     Path(out_dir).mkdir(parents=True, exist_ok=True)
+    kwargs = dict(data_path=data_path, seed=seed, progress_factory=_progress_factory,
+                  log=lambda m: click.echo(m, err=True), workers=workers,
+                  reuse_runs=reuse_runs)
     try:
-        payload = reproduce_pendulum(out_dir, preset, data_path=data_path, seed=seed,
-                                     progress_factory=_progress_factory,
-                                     log=lambda m: click.echo(m, err=True),
-                                     workers=workers, reuse_runs=reuse_runs)
+        if system == "pendulum":
+            from hypermpc.systems.pendulum.reproduce import reproduce_pendulum
+
+            payload = reproduce_pendulum(out_dir, preset, **kwargs)
+        else:
+            from hypermpc.systems.f1tenth.reproduce import reproduce_f1tenth
+
+            payload = reproduce_f1tenth(out_dir, preset, **kwargs)
     except DataError as exc:
         _fail(str(exc))
     pred = payload["prediction"]

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import concurrent.futures
 import json
-import multiprocessing
-import os
-import sys
 import time
 from pathlib import Path
 
@@ -14,12 +10,11 @@ import numpy as np
 
 from hypermpc._io import atomic_write_json, atomic_write_text
 from hypermpc.evaluation.figures import plot_parameter_trajectories, plot_rollouts
-from hypermpc.evaluation.metrics import paired_win_rate
 from hypermpc.evaluation.report import prediction_section, prediction_table
-from hypermpc.pipeline import evaluate_runs, train_run
-from hypermpc.predictors import PREDICTOR_NAMES, PredictorSpec
+from hypermpc.pipeline import evaluate_runs
+from hypermpc.predictors import PREDICTOR_NAMES
+from hypermpc.reproduce import paired_against, train_predictors
 from hypermpc.systems.pendulum.experiment import PAPER_TABLE1, PENDULUM_SYSTEM
-from hypermpc.training.trainer import TrainingDiverged
 
 __all__ = ["reproduce_pendulum", "select_illustration_windows"]
 
@@ -69,7 +64,6 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
         reuse_runs: keep run directories of an earlier call whose training completed with
             the same predictor, preset and seed instead of training them again.
     """
-    workers = min(2, os.cpu_count() or 1) if workers is None else workers
     t_start = time.perf_counter()
     out = Path(out_dir)
     system = PENDULUM_SYSTEM
@@ -83,33 +77,9 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
             log(f"  done in {time.perf_counter() - t0:.1f} s -> {data_path}")
     order = [s.name for s in preset.predictors]
     runs_dir = out / "runs"
-    first = [n for n in order if preset.spec(n).init_from is None]
-    # Longest runs first so the two workers finish together.
-    rest = sorted((n for n in order if n not in first),
-                  key=lambda n: -_cost(preset, n))
-    # The models without an initialiser (const_l, const_s) go first, in this process with a
-    # progress bar; the others start from const_l and train in `workers` processes.
-    outcomes = {n: _train_one(system.name, n, data_path, runs_dir, preset.name, seed,
-                              progress_factory, None, reuse_runs) for n in first}
-    for n in first:
-        log(_summary(n, outcomes[n]))
-    n_workers = max(1, min(workers, len(rest)))
-    if n_workers == 1:
-        for n in rest:
-            outcomes[n] = _train_one(system.name, n, data_path, runs_dir, preset.name, seed,
-                                     progress_factory, None, reuse_runs)
-            log(_summary(n, outcomes[n]))
-    else:
-        log(f"training {', '.join(rest)} in {n_workers} processes ...")
-        context = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(n_workers, mp_context=context) as pool:
-            futures = {pool.submit(_train_one, system.name, n, data_path, runs_dir,
-                                   preset.name, seed, None, True, reuse_runs): n
-                       for n in rest}
-            for future in concurrent.futures.as_completed(futures):
-                n = futures[future]
-                outcomes[n] = future.result()
-                log(_summary(n, outcomes[n]))
+    outcomes = train_predictors(system, preset, data_path, runs_dir, seed=seed,
+                                workers=workers, reuse_runs=reuse_runs,
+                                progress_factory=progress_factory, log=log)
     timings = {n: outcomes[n]["seconds"] for n in order}
     notes = [f"`{n}`: {outcomes[n]['status']}" for n in order
              if outcomes[n]["status"] != "completed"]
@@ -129,7 +99,7 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
                      "n_episodes": preset.n_episodes, "split_seed": preset.split_seed,
                      "seed": seed},
     }
-    payload["paired"] = _paired(ordered)
+    payload["paired"] = paired_against(ordered)
     payload["validation_error"] = {n: outcomes[n]["best_val_error"] for n in ordered}
     if "hyperpm" in ordered:
         payload["hyperpm_gear_ratio_by_contact"] = _gear_ratio_by_contact(ordered["hyperpm"])
@@ -139,71 +109,6 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
     atomic_write_json(out / "results.json", payload)
     log(f"wrote {out / 'results.json'} and {out / 'report.md'}")
     return payload
-
-
-def _cost(preset, name: str) -> float:
-    config = preset.train_config(name)
-    steps = config.epochs * (config.steps_per_epoch or 1000)
-    return steps * (0.1 if preset.spec(name).mode == "single" else 1.0)
-
-
-def _train_one(system_name: str, name: str, data_path, runs_dir: Path, preset_name: str,
-               seed: int, progress_factory, print_epochs: bool | None, reuse: bool = False
-               ) -> dict:
-    """Train one predictor (in this process or a worker) and summarise the outcome."""
-    from hypermpc.systems.registry import get_system
-
-    spec = get_system(system_name).preset(preset_name).spec(name)
-    init = runs_dir / spec.init_from if spec.init_from else None
-
-    def on_epoch(record: dict) -> None:
-        print(f"  [{name}] epoch {record['epoch'] + 1}/{record['epochs']}: train loss "
-              f"{record['train_loss']:.4g}, val error {record['val_error']:.4g} "
-              f"(best {record['best_val_error']:.4g}), {record['elapsed_s']:.0f} s",
-              file=sys.stderr, flush=True)
-
-    t0 = time.perf_counter()
-    if reuse:
-        done = _completed_run(runs_dir / name, spec, preset_name, seed)
-        if done is not None:
-            return {**done, "seconds": 0.0, "mode": spec.mode, "batch_size": spec.batch_size,
-                    "status": "completed (reused)"}
-    try:
-        result = train_run(system_name, name, data_path, runs_dir / name,
-                           preset_name=preset_name, seed=seed, init_run=init,
-                           progress=progress_factory(name) if progress_factory else None,
-                           on_epoch=on_epoch if print_epochs else None)
-        status = result.stopped
-    except TrainingDiverged as exc:
-        result, status = exc.result, str(exc)
-    return {"best_val_error": result.best_val_error, "best_epoch": result.best_epoch,
-            "status": status, "seconds": time.perf_counter() - t0,
-            "mode": spec.mode, "batch_size": spec.batch_size}
-
-
-def _completed_run(run_dir: Path, spec, preset_name: str, seed: int) -> dict | None:
-    """The outcome of an earlier completed run with the same settings, or None."""
-    try:
-        config = json.loads((run_dir / "config.json").read_text())
-        history = json.loads((run_dir / "history.json").read_text())
-    except (OSError, ValueError):
-        return None
-    try:
-        same_spec = PredictorSpec.from_dict(config["predictor"]) == spec
-    except (KeyError, TypeError, ValueError):
-        return None
-    same = (same_spec and config.get("preset") == preset_name
-            and config.get("train", {}).get("seed") == seed
-            and history.get("stopped") == "completed" and (run_dir / "best.eqx").exists())
-    if not same:
-        return None
-    return {"best_val_error": history["best_val_error"], "best_epoch": history["best_epoch"]}
-
-
-def _summary(name: str, outcome: dict) -> str:
-    return (f"  {name} ({outcome['mode']}, batch {outcome['batch_size']}): best validation "
-            f"error {outcome['best_val_error']:.4g} at epoch {outcome['best_epoch']} "
-            f"({outcome['seconds']:.0f} s, {outcome['status']})")
 
 
 def _figures(fig_dir: Path, results: dict, system) -> list[Path]:
@@ -248,15 +153,6 @@ def _gear_ratio_by_contact(result: dict) -> dict:
     return {"in_contact": float(ratio[engaged].mean()),
             "out_of_contact": float(ratio[~engaged].mean()),
             "fraction_out_of_contact": float((~engaged).mean())}
-
-
-def _paired(results: dict) -> dict:
-    """Per-window win rate of HyperPM against every other predictor (same test windows)."""
-    if "hyperpm" not in results:
-        return {}
-    mine = results["hyperpm"]["errors"]
-    return {n: paired_win_rate(mine, r["errors"]) for n, r in results.items()
-            if n != "hyperpm"}
 
 
 def _report(payload: dict, metrics: dict, figures: list[Path], notes: list[str], out: Path
