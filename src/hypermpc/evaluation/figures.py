@@ -12,7 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_rollouts", "plot_parameter_trajectories"]
+__all__ = ["plot_rollouts", "plot_parameter_trajectories", "plot_learning_curves",
+           "plot_load_transfer"]
 
 _STYLE = {"truth": dict(color="black", lw=2.2, label="truth")}
 
@@ -71,7 +72,11 @@ def plot_parameter_trajectories(path: Path, t: np.ndarray, theta: np.ndarray,
                                 parameter_names: Sequence[str], hidden: np.ndarray,
                                 hidden_label: str, theta_const: np.ndarray,
                                 window_labels: Sequence[str],
-                                show: Sequence[int] | None = None) -> Path:
+                                show: Sequence[int] | None = None,
+                                title: str = "HyperPM parameter trajectories vs the "
+                                "simulator's hidden backlash state",
+                                hidden_limits: tuple[float, float] | None = (-0.05, 1.05)
+                                ) -> Path:
     """HyperPM's predicted parameter trajectories next to a hidden simulator signal.
 
     Args:
@@ -82,6 +87,9 @@ def plot_parameter_trajectories(path: Path, t: np.ndarray, theta: np.ndarray,
         hidden_label: its axis label.
         theta_const: ``[P]`` θ_const (dashed reference line).
         show: indices of the parameters to plot (default: all).
+        title: figure title.
+        hidden_limits: y-limits of the hidden signal's row (None: automatic, e.g. for a
+            measured signal such as the longitudinal acceleration).
     """
     show = list(range(theta.shape[2])) if show is None else list(show)
     n_win = theta.shape[0]
@@ -99,10 +107,103 @@ def plot_parameter_trajectories(path: Path, t: np.ndarray, theta: np.ndarray,
             ax.grid(alpha=0.3)
         ax = axes[-1, w]
         ax.fill_between(t, 0, hidden[w], step="post", color="tab:gray", alpha=0.5)
-        ax.set_ylim(-0.05, 1.05)
+        if hidden_limits is not None:
+            ax.set_ylim(*hidden_limits)
         ax.set_xlabel("time in horizon [s]")
         if w == 0:
             ax.set_ylabel(hidden_label)
     axes[0, -1].legend(fontsize=7)
-    fig.suptitle("HyperPM parameter trajectories vs the simulator's hidden backlash state")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_learning_curves(path: Path, histories: Mapping[str, Sequence[Mapping]],
+                         keys: Sequence[tuple[str, str]] = (("train_loss", "train loss"),
+                                                            ("val_error", "validation error")),
+                         title: str = "Learning curves") -> Path:
+    """Per-epoch curves of several runs (``history.json`` records), one panel per key.
+
+    Args:
+        histories: run name -> list of epoch records (dicts with ``epoch`` and the keys).
+        keys: ``(record key, axis label)`` per panel; log-scaled y axes.
+    """
+    fig, axes = plt.subplots(1, len(keys), figsize=(5.2 * len(keys), 3.6), squeeze=False)
+    for ax, (key, label) in zip(axes[0], keys, strict=True):
+        for name, records in histories.items():
+            epochs = [r["epoch"] + 1 for r in records if key in r]
+            values = [r[key] for r in records if key in r]
+            ax.plot(epochs, values, lw=1.2, label=name,
+                    ls="--" if name.startswith("hyperpm") else "-")
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, which="both")
+    axes[0, -1].legend(fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_load_transfer(path: Path, runs: Sequence[Mapping[str, np.ndarray]],
+                       constant: float, run_labels: Sequence[str],
+                       labels: Mapping[str, str],
+                       lead_correlation: np.ndarray | None = None, dt: float = 0.01) -> Path:
+    """Front-axle normal force over whole test runs: HyperPM, the physical model, constant.
+
+    Left column: the forces in newtons. Right column: HyperPM's and the physical force
+    standardised (zero mean, unit std per run), so that their shapes can be compared even
+    when HyperPM's variation is much smaller than the physical one.
+
+    Args:
+        runs: per run a mapping with ``t`` ``[M]`` (s) and ``[M]`` forces [N] at those
+            times: ``hyperpm``, ``physical`` and optionally ``reference`` (e.g. the physical
+            model with an assumed CG height).
+        constant: the constant model's F_zf [N] (flat line).
+        run_labels: a title per run.
+        labels: legend text for ``hyperpm``, ``physical``, ``reference``, ``constant``.
+        lead_correlation: optional ``[H]`` correlation of HyperPM's and the physical F_zf
+            at each lead of the horizon (an extra panel).
+        dt: sample time [s] for the lead axis.
+    """
+    rows = len(runs) + (lead_correlation is not None)
+    fig = plt.figure(figsize=(15, 2.7 * rows))
+    grid = fig.add_gridspec(rows, 3)
+    for row, (run, title) in enumerate(zip(runs, run_labels, strict=True)):
+        ax = fig.add_subplot(grid[row, :2])
+        ax.plot(run["t"], run["physical"], color="black", lw=1.4, label=labels["physical"])
+        if "reference" in run:
+            ax.plot(run["t"], run["reference"], color="gray", lw=1.0, ls=":",
+                    label=labels["reference"])
+        ax.plot(run["t"], run["hyperpm"], color="tab:red", lw=1.2, label=labels["hyperpm"])
+        ax.axhline(constant, color="tab:blue", lw=1.2, label=labels["constant"])
+        ax.set_title(f"{title}: F_zf [N]", fontsize=9)
+        ax.set_ylabel("F_zf [N]")
+        ax.grid(alpha=0.3)
+        if row == 0:
+            ax.legend(fontsize=7, loc="upper right", ncol=2)
+        if row == len(runs) - 1:
+            ax.set_xlabel("time in run [s]")
+        ax = fig.add_subplot(grid[row, 2])
+        ref = run.get("reference", run["physical"])
+        for key, value, color in (("physical", ref, "black"), ("hyperpm", run["hyperpm"],
+                                                              "tab:red")):
+            std = np.std(value)
+            ax.plot(run["t"], (value - np.mean(value)) / (std if std > 0 else 1.0),
+                    color=color, lw=1.0, label=key)
+        ax.set_title(f"{title}: standardised", fontsize=9)
+        ax.grid(alpha=0.3)
+        if row == 0:
+            ax.legend(fontsize=7, loc="upper right")
+        if row == len(runs) - 1:
+            ax.set_xlabel("time in run [s]")
+    if lead_correlation is not None:
+        ax = fig.add_subplot(grid[-1, :])
+        ax.plot(np.arange(len(lead_correlation)) * dt, lead_correlation, color="tab:red")
+        ax.axhline(0, color="gray", lw=0.8)
+        ax.set_xlabel("lead in the prediction horizon [s]")
+        ax.set_ylabel("Pearson r")
+        ax.set_title("correlation of HyperPM's and the physical F_zf by lead (all test "
+                     "windows)", fontsize=9)
+        ax.grid(alpha=0.3)
+    fig.suptitle("Front-axle normal force on the test runs (load transfer)")
+    fig.tight_layout()
     return _save(fig, path)

@@ -6,6 +6,13 @@ points, GRU 16, 32 features per control point, σ_robust 0.5, n_reg 0.2, Δ_max 
 HD_l and HD_s GRU 16 + 2×128, batch 256; res one hidden layer of 64 (tanh). From the
 reference code where the paper is silent: hl2 = 64, band tbs = 2, last control point free
 (``last_ctrl_point_on_const = False``).
+
+Besides the paper's seven predictors every preset trains the σ_robust ablation (paper,
+"Impact of the σ_robust hyperparameter"): HyperPM with σ_robust 0.05 and 0.2 under the
+names ``hyperpm_sigma0.05`` and ``hyperpm_sigma0.2`` (the run directory and the name in
+``results.json``); σ_robust 0.5 is ``hyperpm`` itself. The name only labels the run:
+:func:`hypermpc.predictors.build_predictor` dispatches on the architecture
+(:class:`~hypermpc.predictors.HyperPMConfig`), never on the name.
 """
 
 from __future__ import annotations
@@ -29,7 +36,8 @@ from hypermpc.systems.f1tenth.data import (
 from hypermpc.systems.registry import ExperimentPreset, SystemDef, register_system
 from hypermpc.training.trainer import TrainConfig
 
-__all__ = ["F1TENTH_SYSTEM", "PAPER_CAR_TABLE"]
+__all__ = ["F1TENTH_SYSTEM", "PAPER_CAR_TABLE", "PAPER_SIGMA_TABLE", "SIGMA_ABLATION",
+           "sigma_run_name"]
 
 PAPER_CAR_TABLE = {
     "const_s": {"error": 0.0240, "improvement": 0.0},
@@ -42,19 +50,42 @@ PAPER_CAR_TABLE = {
 }
 """The paper's F1TENTH prediction table (and the EAC ablation); improvements vs const_s."""
 
+PAPER_SIGMA_TABLE = {
+    0.5: {"train": 0.0084228, "val": 0.01168},
+    0.2: {"train": 0.0070832, "val": 0.010384},
+    0.05: {"train": 0.0062105, "val": 0.010678},
+}
+"""The paper's σ_robust table (F1TENTH prediction loss on the train and validation sets)."""
+
 _HYPERPM = HyperPMConfig(n_control_points=8, gru_size=16, features=32, hidden2=64,
                          delta_max=0.5, sigma_robust=0.5, band=2, last_point_on_const=False)
 
+
+def sigma_run_name(sigma: float) -> str:
+    """Run name of the σ_robust ablation member with this σ (``hyperpm`` for the default)."""
+    return "hyperpm" if sigma == _HYPERPM.sigma_robust else f"hyperpm_sigma{sigma:g}"
+
+
+SIGMA_ABLATION = {sigma: sigma_run_name(sigma) for sigma in (0.05, 0.2, 0.5)}
+"""σ_robust -> run name of the ablation (0.5, the paper's choice, is ``hyperpm``)."""
+
+_HYPERPM_SPEC = PredictorSpec("hyperpm", "long", 128, n_reg=0.2, architecture=_HYPERPM)
+
+# Order = training order: const_l first (the others start from it); the HyperPM-sized runs
+# before the cheaper ones so that the two training processes finish together.
 PAPER_PREDICTORS = (
     PredictorSpec("const_l", "long", 128, init_from=None),
     PredictorSpec("const_s", "single", 256, init_from=None),
-    PredictorSpec("hd_s", "single", 256, architecture=HyperDynamicsConfig(16, 128)),
+    _HYPERPM_SPEC,
+    *(replace(_HYPERPM_SPEC, name=name,
+              architecture=replace(_HYPERPM, sigma_robust=sigma))
+      for sigma, name in SIGMA_ABLATION.items() if name != "hyperpm"),
     PredictorSpec("hd_l", "long", 256, architecture=HyperDynamicsConfig(16, 128)),
-    PredictorSpec("res", "long", 128,
-                  architecture=ResidualConfig(hidden=(64,), outputs=(0, 1, 2))),
-    PredictorSpec("hyperpm", "long", 128, n_reg=0.2, architecture=_HYPERPM),
     PredictorSpec("hyperpm_eac", "long", 128, n_reg=0.2,
                   architecture=replace(_HYPERPM, use_planned_controls=False)),
+    PredictorSpec("res", "long", 128,
+                  architecture=ResidualConfig(hidden=(64,), outputs=(0, 1, 2))),
+    PredictorSpec("hd_s", "single", 256, architecture=HyperDynamicsConfig(16, 128)),
 )
 
 _WINDOWS = dict(history=F1TENTH_HISTORY, horizon=F1TENTH_HORIZON, stride_train=F1TENTH_STRIDE,
@@ -64,12 +95,18 @@ PAPER = ExperimentPreset(name="paper", train=TrainConfig(epochs=2000),
                          predictors=PAPER_PREDICTORS, n_episodes=0, **_WINDOWS)
 
 QUICK = ExperimentPreset(
-    name="quick", train=TrainConfig(epochs=200, lr=5e-3, lr_schedule="cosine"),
+    name="quick", train=TrainConfig(epochs=120, lr=5e-3, lr_schedule="cosine"),
     predictors=PAPER_PREDICTORS, n_episodes=0,
     steps={"const_l": (60, None), "const_s": (60, None), "hd_s": (60, None)}, **_WINDOWS)
-"""The paper's architectures and windows with 200 epochs (the ten training runs give
-≈ 2300 windows: ≈ 18 steps per epoch at batch 128, 9 at 256) instead of 2000, and a
-cosine learning-rate decay from 5e-3."""
+"""The paper's architectures and windows with 120 epochs (60 for ``const_l``, ``const_s``,
+``hd_s``) instead of 2000, and a cosine learning-rate decay from 5e-3. The ten training runs
+give ≈ 2200 windows: 17 steps per epoch at batch 128, 8 at 256.
+
+120 rather than the 200 epochs of the first F1TENTH numbers so that all nine runs (the
+paper's seven predictors and the two extra σ_robust runs, all HyperPM runs on the same
+schedule so the σ comparison is fair) fit in the 20-minute budget on 2 CPU cores. Measured
+on the validation runs only (seed 0): best validation error 0.00796 → 0.00808 for
+``hyperpm`` and 0.00829 → 0.00879 for ``hd_l`` when going from 200 to 120 epochs."""
 
 TINY = ExperimentPreset(
     name="tiny", train=TrainConfig(epochs=2, steps_per_epoch=3, lr=2e-3),
