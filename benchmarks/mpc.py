@@ -8,8 +8,10 @@ give the next x0, and the shifted plan is the next warm start. The step time is 
 time of one ``MPCSolver.solve`` call (input checks, linearisation, QP, unpacking), median
 and 95th percentile over ``repeats`` steps after a short warm-up.
 
-Configurations: (a) a constant-parameter OCP (one θ for the horizon), (b) stage-wise θ,
-a new random ±20 % trajectory every step (what HyperPM feeds), (c) IPOPT on (b) at N = 80.
+Configurations at N = 80 and at the swing-up experiment's N = 350: (a) a constant-parameter
+OCP (one θ for the horizon), (b) stage-wise θ, a new random ±20 % trajectory every step
+(what HyperPM feeds), (c) IPOPT on (b) at N = 80; (d) HyperPM + MPC, the whole Algorithm-1
+step on the swing-up OCP (inference, solve, total).
 ``--candidates`` also times the solver candidates that were compared for ``method="rti"``
 (FATROP then prints its banner once; the JSON is still the last line).
 
@@ -33,6 +35,57 @@ R = 1e-8
 X_REF = np.array([np.pi, 0.0, 0.0])
 X0 = np.array([0.5, 0.0, 0.0])
 WARMUP = 5
+N_EXPERIMENT = 350
+"""The swing-up experiment's horizon (``hypermpc.systems.pendulum.control``)."""
+
+
+def hyperpm_loop(n_nodes: int, repeats: int, seed: int = 0) -> dict:
+    """HyperPM + real-time MPC per control step (Algorithm 1) on the swing-up OCP.
+
+    The quick preset's HyperPM architecture with untrained weights (the cost of a forward
+    pass does not depend on the weights) feeds the stage-wise θ; the plant is the OCP's own
+    RK4 step with nominal θ. Returns median/p95 of inference, solve and the whole step (ms).
+    """
+    import jax
+
+    from hypermpc.models import PENDULUM
+    from hypermpc.mpc.controller import HyperMPC, PredictorParameters
+    from hypermpc.predictors import HistoryNormaliser, build_predictor
+    from hypermpc.systems.pendulum.control import SwingUpConfig, swingup_ocp
+    from hypermpc.systems.pendulum.experiment import QUICK
+
+    rng = np.random.default_rng(seed)
+    spec = QUICK.spec("hyperpm")
+    normaliser = HistoryNormaliser.fit(PENDULUM, rng.normal(size=(64, QUICK.history, 2)),
+                                       rng.normal(size=(64, QUICK.history, 1)))
+    predictor = build_predictor(spec, PENDULUM, normaliser, horizon=QUICK.horizon,
+                                key=jax.random.PRNGKey(seed))
+    config = SwingUpConfig(n_nodes=n_nodes)
+    ocp = swingup_ocp(config)
+    source = PredictorParameters(predictor, n_nodes=n_nodes, dt=config.dt, sample_time=0.01,
+                                 horizon=QUICK.horizon)
+    mpc = HyperMPC(build_solver(ocp, "rti"), source, history_length=QUICK.history,
+                   planned_length=QUICK.horizon, sample_time=0.01, nu=1,
+                   plan_controls=lambda plan: plan.x[1:, 2:3])
+    x = np.array([0.3, 0.0, 0.0])
+    mpc.reset(x[:2])
+    inference, solve, total = [], [], []
+    for step in range(WARMUP + repeats):
+        start = time.perf_counter()
+        plan, info = mpc.step(x, X_REF)
+        mpc.observe(x[:2], plan.x[1, 2:3])
+        elapsed = time.perf_counter() - start
+        if step >= WARMUP:
+            inference.append(info.inference_s)
+            solve.append(info.solve_s)
+            total.append(elapsed)
+        x = np.asarray(ocp.discrete_dynamics(x, plan.u[0], PENDULUM.nominal)).ravel()
+    out = {}
+    for key, values in (("inference", inference), ("solve", solve), ("total", total)):
+        ms = np.asarray(values) * 1e3
+        out[f"hyperpm_mpc_{key}_ms_n{n_nodes}"] = float(np.median(ms))
+        out[f"hyperpm_mpc_{key}_ms_n{n_nodes}_p95"] = float(np.percentile(ms, 95))
+    return out
 
 
 def pendulum_ocp(n_nodes: int, stage_parameters: bool = True) -> OCP:
@@ -152,11 +205,11 @@ def run(repeats: int = 200, with_candidates: bool = False) -> dict:
         "const": (build_solver(pendulum_ocp(80, stage_parameters=False), "rti"), False),
         "same_theta": (build_solver(pendulum_ocp(80), "rti"), False),
         "ipopt": (build_solver(pendulum_ocp(80), "ipopt"), True)}, repeats)
-    n250 = closed_loops({
-        "stagewise": (build_solver(pendulum_ocp(250), "rti"), True),
-        "const": (build_solver(pendulum_ocp(250, stage_parameters=False), "rti"), False)},
-        repeats)
-    for n, stats in ((80, n80), (250, n250)):
+    n_exp = closed_loops({
+        "stagewise": (build_solver(pendulum_ocp(N_EXPERIMENT), "rti"), True),
+        "const": (build_solver(pendulum_ocp(N_EXPERIMENT, stage_parameters=False), "rti"),
+                  False)}, repeats)
+    for n, stats in ((80, n80), (N_EXPERIMENT, n_exp)):
         results.update({f"mpc_step_ms_n{n}": stats["stagewise"]["median"],
                         f"mpc_step_ms_n{n}_p95": stats["stagewise"]["p95"],
                         f"mpc_step_ms_n{n}_const": stats["const"]["median"],
@@ -171,8 +224,10 @@ def run(repeats: int = 200, with_candidates: bool = False) -> dict:
                                              / results["mpc_step_ms_n80_const"])
     results["ipopt_over_realtime_ratio"] = (results["ipopt_step_ms_n80"]
                                             / results["mpc_step_ms_n80"])
-    results["stagewise_over_const_ratio_n250"] = (results["mpc_step_ms_n250"]
-                                                  / results["mpc_step_ms_n250_const"])
+    results[f"stagewise_over_const_ratio_n{N_EXPERIMENT}"] = (
+        results[f"mpc_step_ms_n{N_EXPERIMENT}"] / results[f"mpc_step_ms_n{N_EXPERIMENT}_const"])
+    for n in (80, N_EXPERIMENT):
+        results.update(hyperpm_loop(n, repeats))
     if with_candidates:
         results.update(candidates(repeats))
     return results

@@ -22,7 +22,7 @@ def data_dir(tmp_path_factory, runner):
     return out
 
 
-@pytest.mark.parametrize("command", ["generate", "train", "evaluate", "reproduce"])
+@pytest.mark.parametrize("command", ["generate", "train", "evaluate", "reproduce", "control"])
 def test_every_command_has_help(runner, command):
     result = runner.invoke(main, [command, "--help"])
     assert result.exit_code == 0
@@ -95,8 +95,38 @@ def test_reproduce_tiny_writes_results_report_and_figures(runner, data_dir, tmp_
     assert results["timing"]["total_s"] > 0
     report = (out / "report.md").read_text()
     assert "0.447" in report and "`hyperpm`" in report  # the paper's number beside ours
-    for png in ("prediction_rollouts.png", "hyperpm_parameters.png"):
+    for png in ("prediction_rollouts.png", "hyperpm_parameters.png", "mpc_swingup.png",
+                "mpc_hyperpm_parameters.png"):
         assert (out / "figures" / png).stat().st_size > 10_000
+    mpc = results["mpc"]
+    assert list(mpc) == ["const_s", "const_l", "hd_s", "hd_l", "hyperpm", "hyperpm_eac",
+                         "oracle"]
+    keys = {"cost_mean", "cost_std", "success_rate", "solver_failure_rate", "solve_ms_median",
+            "solve_ms_p95", "inference_ms_median", "n_episodes"}
+    for row in mpc.values():
+        assert keys <= set(row) and row["n_episodes"] == 2
+        assert 0.0 <= row["success_rate"] <= 1.0 and row["cost_mean"] > 0
+        assert row["solver_builds"] == 1  # built once per controller, not per step
+    assert "Swing-up MPC" in report and "34.98 ± 7.21" in report
+
+
+def test_control_runs_a_trained_predictor_in_closed_loop(runner, data_dir, tmp_path):
+    run = tmp_path / "const_l"
+    result = runner.invoke(main, ["train", "pendulum", "--model", "const_l", "--data",
+                                  str(data_dir), "--out", str(run), "--preset", "tiny"])
+    assert result.exit_code == 0, result.output
+    out = tmp_path / "ctl"
+    result = runner.invoke(main, ["control", "pendulum", "--model", str(run), "--out",
+                                  str(out), "--episodes", "2", "--seconds", "0.2",
+                                  "--nodes", "20"])
+    assert result.exit_code == 0, result.output
+    report = json.loads((out / "control.json").read_text())
+    assert report["controller"] == "const_l" and len(report["episodes"]) == 2
+    assert report["mpc"]["const_l"]["n_episodes"] == 2
+    assert (out / "figures" / "mpc_swingup.png").exists()
+    result = runner.invoke(main, ["control", "pendulum", "--model", str(tmp_path), "--out",
+                                  str(out)])
+    assert result.exit_code == 2 and "config.json" in result.output
 
 
 def test_every_system_is_registered_whatever_was_imported_first():

@@ -168,5 +168,67 @@ def reproduce(system, preset, out_dir, data_path, seed, reuse_runs, workers):
     click.echo(f"total {payload['timing']['total_s']:.0f} s; report: {Path(out_dir) / 'report.md'}")
 
 
+@main.command()
+@click.argument("system", type=click.Choice(SIMULATED))
+@click.option("--model", "run_dir", required=True,
+              type=click.Path(exists=True, file_okay=False),
+              help="Run directory of a trained pendulum predictor (hypermpc train).")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Output folder: control.json and figures.")
+@click.option("--episodes", type=click.IntRange(min=1), default=20, show_default=True,
+              help="Swing-up episodes.")
+@click.option("--seed", default=42, show_default=True, type=int,
+              help="Seed of the initial states.")
+@click.option("--nodes", type=click.IntRange(min=2), default=350, show_default=True,
+              help="MPC shooting nodes (× 0.01 s).")
+@click.option("--seconds", type=click.FloatRange(min=0.01), default=10.0, show_default=True,
+              help="Episode length.")
+@click.option("--oracle", is_flag=True,
+              help="Use the run as the oracle's base: its θ with gr = 0 while the simulated "
+              "gears are apart (train it on --no-backlash data).")
+@click.option("--no-backlash", is_flag=True, help="Control the pendulum without backlash.")
+@click.option("--method", type=click.Choice(["rti", "sqp", "ipopt"]), default="rti",
+              show_default=True, help="MPC solver.")
+def control(system, run_dir, out_dir, episodes, seed, nodes, seconds, oracle, no_backlash,
+            method):
+    """Swing-up with HyperMPC: a trained predictor feeds stage-wise parameters to the MPC."""
+    from dataclasses import asdict, replace
+
+    from hypermpc._io import atomic_write_json
+    from hypermpc.systems.pendulum.control import QUICK_SWINGUP, run_controller
+    from hypermpc.systems.pendulum.reproduce import mpc_figures
+    from hypermpc.training.checkpoint import CheckpointError, read_config
+
+    try:
+        run_config = read_config(run_dir)
+    except CheckpointError as exc:
+        _fail(str(exc))
+    name = "oracle" if oracle else run_config["predictor"]["name"]
+    config = replace(QUICK_SWINGUP, n_episodes=episodes, seed=seed, n_nodes=nodes,
+                     episode_s=seconds, backlash_deg=None if no_backlash else 15.0,
+                     method=method)
+    try:
+        result = run_controller(name, run_dir, config,
+                                log=lambda m: click.echo(m, err=True))
+    except ValueError as exc:
+        _fail(str(exc))
+    out = Path(out_dir)
+    figures = mpc_figures(out / "figures", {name: result}, config)
+    episodes_out = [{"x0": e.x0.tolist(), "cost": e.cost, "success": bool(e.success),
+                     "final_cost": e.final_cost, "failed_steps": e.failed_steps}
+                    for e in result["episodes"]]
+    atomic_write_json(out / "control.json", {
+        "system": system, "controller": name, "run_dir": str(run_dir),
+        "mpc": {name: result["summary"]}, "settings": asdict(config),
+        "episodes": episodes_out})
+    s = result["summary"]
+    click.echo(f"{name}: cost {s['cost_mean']:.2f} ± {s['cost_std']:.2f}, success "
+               f"{100 * s['success_rate']:.0f} %, solver failures in "
+               f"{100 * s['solver_failure_rate']:.0f} % of episodes "
+               f"({100 * s['failed_step_fraction']:.1f} % of steps), solve "
+               f"{s['solve_ms_median']:.2f} ms median; wrote {out / 'control.json'} and "
+               f"{', '.join(str(p) for p in figures)}")
+
+
 if __name__ == "__main__":
     main()

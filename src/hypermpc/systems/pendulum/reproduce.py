@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -11,9 +12,15 @@ import numpy as np
 from hypermpc._io import atomic_write_json, atomic_write_text
 from hypermpc.evaluation.figures import plot_parameter_trajectories, plot_rollouts
 from hypermpc.evaluation.report import prediction_section, prediction_table
-from hypermpc.pipeline import evaluate_runs
+from hypermpc.pipeline import evaluate_runs, train_run
 from hypermpc.predictors import PREDICTOR_NAMES
-from hypermpc.reproduce import paired_against, train_predictors
+from hypermpc.reproduce import completed_run, default_workers, paired_against, train_predictors
+from hypermpc.systems.pendulum.control import (
+    CONTROLLERS,
+    ORACLE_EPISODES,
+    SWINGUP_PRESETS,
+    run_swingup,
+)
 from hypermpc.systems.pendulum.experiment import PAPER_TABLE1, PENDULUM_SYSTEM
 
 __all__ = ["reproduce_pendulum", "select_illustration_windows"]
@@ -49,7 +56,7 @@ def select_illustration_windows(contact: np.ndarray, episodes: np.ndarray, count
 def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
                        data_path: str | Path | None = None, seed: int = 0,
                        progress_factory=None, log=print, workers: int | None = None,
-                       reuse_runs: bool = False) -> dict:
+                       reuse_runs: bool = False, mpc: bool = True) -> dict:
     """Run the whole prediction experiment and write ``results.json``, ``report.md``, figures.
 
     Args:
@@ -63,7 +70,10 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
             CPU core, at most 2 — each XLA process keeps about one core busy).
         reuse_runs: keep run directories of an earlier call whose training completed with
             the same predictor, preset and seed instead of training them again.
+        mpc: also run the swing-up MPC experiment (Table 1's MPC columns), with the oracle's
+            constant model trained on generated no-backlash data.
     """
+    workers = default_workers() if workers is None else workers
     t_start = time.perf_counter()
     out = Path(out_dir)
     system = PENDULUM_SYSTEM
@@ -81,6 +91,13 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
                                 workers=workers, reuse_runs=reuse_runs,
                                 progress_factory=progress_factory, log=log)
     timings = {n: outcomes[n]["seconds"] for n in order}
+    mpc_runs = None
+    if mpc:
+        oracle_dir, oracle_outcome = _train_oracle_base(out, preset, seed, reuse_runs, log)
+        outcomes["oracle"] = oracle_outcome
+        timings["oracle (no-backlash const_l)"] = oracle_outcome["seconds"]
+        mpc_runs = {n: runs_dir / n for n in CONTROLLERS if n in order}
+        mpc_runs["oracle"] = oracle_dir
     notes = [f"`{n}`: {outcomes[n]['status']}" for n in order
              if outcomes[n]["status"] != "completed"]
     run_dirs = {n: runs_dir / n for n in order}
@@ -90,6 +107,15 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
     ordered = {n: results[n] for n in PREDICTOR_NAMES if n in results}
     metrics = {n: r["metrics"] for n, r in ordered.items()}
     figures = _figures(out / "figures", ordered, system)
+    swing = None
+    if mpc_runs is not None:
+        config = SWINGUP_PRESETS[preset.name]
+        log(f"swing-up MPC: {len(mpc_runs)} controllers × {config.n_episodes} episodes of "
+            f"{config.episode_s:g} s, N = {config.n_nodes} ...")
+        t0 = time.perf_counter()
+        swing = run_swingup(mpc_runs, config, workers=workers, log=log)
+        timings["mpc"] = time.perf_counter() - t0
+        figures += mpc_figures(out / "figures", swing, config)
     payload = {
         "system": system.name, "preset": preset.name,
         "prediction": prediction_section(metrics),
@@ -99,6 +125,14 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
                      "n_episodes": preset.n_episodes, "split_seed": preset.split_seed,
                      "seed": seed},
     }
+    if swing is not None:
+        payload["mpc"] = {n: r["summary"] for n, r in swing.items()}
+        payload["mpc_settings"] = asdict(SWINGUP_PRESETS[preset.name])
+        payload["mpc_episodes"] = {
+            n: [{"x0": e.x0.tolist(), "cost": e.cost, "success": bool(e.success),
+                 "final_cost": e.final_cost, "final_state": e.states[-1].tolist(),
+                 "failed_steps": e.failed_steps} for e in r["episodes"]]
+            for n, r in swing.items()}
     payload["paired"] = paired_against(ordered)
     payload["validation_error"] = {n: outcomes[n]["best_val_error"] for n in ordered}
     if "hyperpm" in ordered:
@@ -109,6 +143,64 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
     atomic_write_json(out / "results.json", payload)
     log(f"wrote {out / 'results.json'} and {out / 'report.md'}")
     return payload
+
+
+def _train_oracle_base(out: Path, preset, seed: int, reuse: bool, log) -> tuple[Path, dict]:
+    """The oracle's constant model: ``const_l`` trained on generated no-backlash data."""
+    data = out / "data_no_backlash"
+    n_episodes = ORACLE_EPISODES.get(preset.name, preset.n_episodes)
+    if not (data / "schema.json").exists():
+        log(f"generating {n_episodes} episodes without backlash for the oracle ...")
+        PENDULUM_SYSTEM.generate(data, n_episodes, seed + 1, backlash=False)
+    run_dir = out / "runs" / "oracle_base"
+    spec = preset.spec("const_l")
+    t0 = time.perf_counter()
+    done = completed_run(run_dir, spec, preset.name, seed) if reuse else None
+    if done is None:
+        result = train_run(PENDULUM_SYSTEM.name, "const_l", data, run_dir,
+                           preset_name=preset.name, seed=seed)
+        done = {"best_val_error": result.best_val_error, "best_epoch": result.best_epoch}
+    outcome = {**done, "seconds": time.perf_counter() - t0, "status": "completed",
+               "mode": spec.mode, "batch_size": spec.batch_size}
+    log(f"  oracle base (const_l without backlash): validation error "
+        f"{outcome['best_val_error']:.3g} ({outcome['seconds']:.0f} s)")
+    return run_dir, outcome
+
+
+def mpc_figures(fig_dir: Path, swing: dict, config, n_show: int = 3) -> list[Path]:
+    """Closed-loop q(t), τ(t) of every controller on the same episodes; HyperPM's θ."""
+    from hypermpc.evaluation.mpc_figures import plot_closed_loop, plot_closed_loop_parameters
+    from hypermpc.models import PENDULUM
+
+    names = list(swing)
+    episodes = {n: swing[n]["episodes"][:n_show] for n in names}
+    first = episodes[names[0]]
+    t = np.arange(first[0].states.shape[0]) * config.dt
+    labels = [f"episode {k} (q0 = {ep.x0[0]:.2f} rad, dq0 = {ep.x0[1]:.2f} rad/s)"
+              for k, ep in enumerate(first)]
+    # the angle modulo 2π around the target, so that swings over the top read as arrivals
+    traj = {}
+    for n in names:
+        rows = []
+        for ep in episodes[n]:
+            q = np.unwrap(ep.states[:, 0])
+            rows.append(np.column_stack([q, ep.states[:, 1], ep.states[:, 2]]))
+        traj[n] = rows
+    paths = [plot_closed_loop(fig_dir / "mpc_swingup.png", t, traj,
+                              [(0, "q [rad]"), (2, "τ [N m]")], labels,
+                              target=[np.pi, None])]
+    if "hyperpm" in swing:
+        eps = swing["hyperpm"]["episodes"]
+        k = next((i for i, e in enumerate(eps) if e.success), 0)
+        ep = eps[k]
+        theta_const = swing["hyperpm"]["theta_const"]
+        tt = t[:-1]
+        paths.append(plot_closed_loop_parameters(
+            fig_dir / "mpc_hyperpm_parameters.png", tt, ep.theta, theta_const,
+            PENDULUM.parameter_names, shade=ep.contact[:-1].astype(float),
+            shade_label="gears apart", states=ep.states[:-1],
+            title=f"HyperPM's θ for the first MPC interval during swing-up episode {k}"))
+    return paths
 
 
 def _figures(fig_dir: Path, results: dict, system) -> list[Path]:
@@ -200,6 +292,8 @@ def _report(payload: dict, metrics: dict, figures: list[Path], notes: list[str],
                       f"vs `{n}` {v:.2f}" for n, v in payload["paired"].items()) + ". The "
                   "mean error is dominated by the few windows where a rollout diverges "
                   "(std ≫ mean); the median and the win rates show the typical window."]
+    if payload.get("mpc"):
+        lines += ["", _mpc_section(payload)]
     lines += ["", "## Why our numbers differ from the paper's", ""] + _DIFFERENCES
     if payload["preset"] == "quick":
         lines += [_QUICK_NOTE]
@@ -239,6 +333,80 @@ _QUICK_NOTE = (
     "GRU in HyperPM instead of the paper's 4, chosen on the validation split (GRU 4: "
     "validation error 0.65 after 8000 steps, 0.55 after 16 000; GRU 16: 0.39; `hd_l`: "
     "0.58–0.60). Everything else follows the paper's tables (`--preset paper`).")
+
+
+def _mpc_section(payload: dict) -> str:
+    """Table 1's MPC columns, ours beside the paper's, and the checks of the issue."""
+    mpc, cfg = payload["mpc"], payload["mpc_settings"]
+
+    def pct(v):
+        return "–" if v is None else f"{100 * v:.0f}"
+
+    rows = ["## Swing-up MPC (Table 1, MPC columns)", "",
+            f"{cfg['n_episodes']} episodes of {cfg['episode_s']:g} s from q0 ~ U(−π/2, π/2), "
+            f"dq0 ~ U(−0.5, 0.5) (seed {cfg['seed']}, the same for every controller), plant: "
+            f"the MuJoCo pendulum with ±{cfg['backlash_deg']:g}° backlash. Real-time "
+            f"iteration (one Gauss–Newton SQP step + HPIPM per 0.01 s) with N = "
+            f"{cfg['n_nodes']} nodes × {cfg['dt']:g} s, |τ| ≤ {cfg['tau_max']:g}, Q = "
+            f"diag{tuple(cfg['q'])}, R = {cfg['r']:g}, terminal {cfg['terminal_scale']:g}·Q, "
+            "angle error wrapped"
+            + (", stage costs weighted by dt in the OCP (Σ dt·ℓ_k + ℓ_N)"
+               if cfg.get("integral_cost") else "") + ". Cost = Σ dt·ℓ over the 10 s "
+            "(mean ± std over all episodes); success = final stage cost < "
+            f"{cfg['success_threshold']:g}; solver failures = episodes with at least one failed "
+            "solve (the shifted previous plan is applied then) and the fraction of failed "
+            "steps. Times are medians (p95) per control step on this machine.", "",
+            "| controller | cost | success [%] | solver failure [% episodes] | failed steps "
+            "[%] | solve [ms] | inference [ms] | paper cost | paper success [%] | paper "
+            "failure [%] |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, m in mpc.items():
+        paper = PAPER_TABLE1.get(name, {})
+        rows.append(
+            f"| `{name}` | {m['cost_mean']:.2f} ± {m['cost_std']:.2f} | "
+            f"{pct(m['success_rate'])} | {pct(m['solver_failure_rate'])} | "
+            f"{100 * m['failed_step_fraction']:.1f} | {m['solve_ms_median']:.2f} "
+            f"({m['solve_ms_p95']:.1f}) | {m['inference_ms_median']:.3f} | "
+            f"{paper.get('cost') or '–'} | {pct(paper.get('success'))} | "
+            f"{pct(paper.get('failures'))} |")
+    rows += ["", "Checks (issue targets):", ""]
+    h = mpc.get("hyperpm")
+    if h:
+        ok = h["success_rate"] >= 0.9 and h["solver_failure_rate"] <= 0.05
+        rows.append(f"- `hyperpm` success {pct(h['success_rate'])} % (target ≥ 90) with "
+                    f"solver failures in {pct(h['solver_failure_rate'])} % of episodes "
+                    "(target ≤ 5): " + ("met" if ok else "**not met**"))
+    for name in ("const_s", "const_l", "hd_l", "oracle"):
+        if name in mpc:
+            v = mpc[name]["success_rate"]
+            rows.append(f"- `{name}` success {pct(v)} % (target ≤ 20): "
+                        + ("met" if v <= 0.2 else "**not met**"))
+    rows += ["", _MPC_NOTES]
+    return "\n".join(rows)
+
+
+_MPC_NOTES = (
+    "How this differs from the paper's MPC experiment and why:\n\n"
+    "- **Stage costs weighted by dt.** The issue gives ℓ = eᵀQe + uᵀRu and ℓ_N = 10·eᵀQe. "
+    "Summed without dt over 350 nodes the stage costs outweigh the terminal cost 35:1 and "
+    "the real-time MPC settles into a local optimum that leans the pendulum against the "
+    "torque limit instead of swinging it up: with the *true* dynamics (no-backlash plant, "
+    "its own identified model) only 2–4 of 6 test episodes swung up. Weighting ℓ_k by dt "
+    "(the discretised ∫ℓ dt + ℓ_N, which is what acados does in the reference code) swung "
+    "up 6 of 6. The reported cost is Σ dt·ℓ either way.\n"
+    "- **Solver failures.** Our failures are HPIPM QP failures (iteration limit / minimum "
+    "step length) in the middle of a swing-up, while the torque plan is saturated for long "
+    "stretches: the linearised upright dynamics grow by ≈ e^(5.4·3.5) over the 3.5 s "
+    "horizon and the QP is nearly degenerate. A retry in HPIPM's robust mode, other "
+    "tolerances, Hessian regularisation, a |dτ| ≤ 100 bound and other QP solvers (PIQP, "
+    "OSQP report those QPs primal infeasible) did not remove them. They happen with the true "
+    "dynamics too, so every controller has some; the loop applies the shifted previous plan "
+    "then and the episode continues (the reference stopped the episode at the first "
+    "failure). The fraction of failed *steps* separates the controllers better than the "
+    "fraction of episodes.\n"
+    "- **Oracle.** `const_l` trained on no-backlash data (generated here), gr = 0 while the "
+    "simulator reports the gears apart, held over the horizon (reference §3.6).\n"
+    "- **`res`** has no MPC column in the paper and is not run.")
 
 
 def _checks(pred: dict) -> list[str]:

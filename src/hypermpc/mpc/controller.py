@@ -1,0 +1,154 @@
+"""HyperMPC: the closed loop of Algorithm 1 for any predictor.
+
+Each control step
+
+1. builds HyperPM's planned-control input from the previous plan, shifted by one step and
+   resampled onto the training grid (:func:`~hypermpc.mpc.buffers.planned_controls`);
+2. asks the parameter source for θ_0 … θ_{N−1} at the MPC's intervals (a trained predictor
+   through :class:`PredictorParameters`, or any callable — e.g. an oracle);
+3. solves the OCP warm-started from the shifted previous plan;
+4. returns the plan; the caller applies its first control and reports what was applied with
+   :meth:`HyperMPC.observe`, which slides the history buffer.
+
+The loop never branches on the predictor type: constant models, HyperDynamics, HyperPM and
+its ablation all go through the same ``(history, planned controls) -> θ`` call. HyperPM's
+inference time and the solve time are measured separately on every step.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from hypermpc.mpc.buffers import HistoryBuffer, planned_controls
+from hypermpc.mpc.solver import MPCSolver, Plan, SolveStatus
+
+__all__ = ["HyperMPC", "PredictorParameters", "StepInfo", "ParameterSource"]
+
+ParameterSource = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+"""``(history_states [T_o, nx], history_controls [T_o, nu], planned [H, nu]) -> θ [N, P]``."""
+
+
+class PredictorParameters:
+    """A trained predictor as the MPC's parameter source.
+
+    θ_k is held over MPC interval ``k`` (see :mod:`hypermpc.mpc.ocp`), so the trajectory is
+    sampled at the interval midpoints ``(k + ½)·dt`` — the best constant over the interval.
+    Past the trained horizon ``(H − 1)·sample_time`` the parameters return to θ_const.
+
+    Args:
+        predictor: a trained :class:`~hypermpc.predictors.Predictor`.
+        n_nodes: the MPC's ``N``.
+        dt: the MPC's interval, s (may differ from the training sample time).
+        sample_time: the training sample time, s.
+        horizon: ``H``, predicted samples per training window (planned controls length).
+    """
+
+    def __init__(self, predictor, *, n_nodes: int, dt: float, sample_time: float,
+                 horizon: int):
+        from hypermpc.predictors.inference import parameter_trajectory_fn
+
+        self.predictor = predictor
+        self.horizon = horizon
+        times = (np.arange(n_nodes) + 0.5) * dt
+        self._fn = parameter_trajectory_fn(predictor, times, (horizon - 1) * sample_time)
+        dtype = np.asarray(predictor.theta_const).dtype
+        self._dtype = dtype
+
+    def __call__(self, history_states, history_controls, planned) -> np.ndarray:
+        theta = self._fn(np.asarray(history_states, self._dtype),
+                         np.asarray(history_controls, self._dtype),
+                         np.asarray(planned, self._dtype))
+        return np.asarray(theta, dtype=float)  # blocks until the result is ready
+
+    @property
+    def theta_const(self) -> np.ndarray:
+        return np.asarray(self.predictor.theta_const, dtype=float)
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """What happened in one control step.
+
+    Attributes:
+        theta: ``[N, P]`` parameters given to the solver.
+        status: the solver's :class:`~hypermpc.mpc.solver.SolveStatus`.
+        solve_s: wall time of the solve, s.
+        inference_s: wall time of the parameter source (planned controls included), s.
+    """
+
+    theta: np.ndarray
+    status: SolveStatus
+    solve_s: float
+    inference_s: float
+
+
+class HyperMPC:
+    """Algorithm 1: predictor → stage-wise parameters → MPC, every control step.
+
+    Args:
+        solver: a built :class:`~hypermpc.mpc.solver.MPCSolver` (stage-wise θ).
+        parameters: the parameter source, e.g. :class:`PredictorParameters`.
+        history_length: ``T_o`` of the training windows.
+        planned_length: ``H``, the planned-control samples the source expects.
+        sample_time: the training sample time, s (also the period :meth:`observe` is
+            called with).
+        plan_controls: ``plan -> [N, nu]`` the controls the plan applies from each node, in
+            the predictor's control units (default ``plan.u``; the pendulum MPC, whose
+            control is dτ/dt, returns the torque column ``plan.x[1:, 2]``).
+        nu: controls of the predictor's model (history and planned controls).
+    """
+
+    def __init__(self, solver: MPCSolver, parameters: ParameterSource, *, history_length: int,
+                 planned_length: int, sample_time: float, nu: int,
+                 plan_controls: Callable[[Plan], np.ndarray] | None = None):
+        if not solver.ocp.stage_parameters:
+            raise ValueError("HyperMPC needs an OCP with stage_parameters=True")
+        self.solver = solver
+        self.parameters = parameters
+        self.history_length = history_length
+        self.planned_length = planned_length
+        self.sample_time = sample_time
+        self.nu = nu
+        self.plan_controls = plan_controls or (lambda plan: plan.u)
+        self.buffer: HistoryBuffer | None = None
+
+    def reset(self, state) -> None:
+        """Start an episode at ``state`` (the predictor's state, e.g. ``[q, dq]``).
+
+        The history is pre-filled with ``state`` and zero controls (the system at rest
+        there), and the solver forgets its previous plan.
+        """
+        self.buffer = HistoryBuffer(self.history_length, state, self.nu)
+        self.solver.reset()
+
+    def planned(self) -> np.ndarray:
+        """``[H, nu]`` planned controls from the previous plan (zeros on the first step)."""
+        plan = self.solver.last_plan
+        if plan is None:
+            return np.zeros((self.planned_length, self.nu))
+        return planned_controls(self.plan_controls(plan), self.solver.ocp.dt,
+                                self.planned_length, self.sample_time, shift=1)
+
+    def step(self, x0, x_ref) -> tuple[Plan, StepInfo]:
+        """One control step from the MPC state ``x0`` towards ``x_ref``.
+
+        Returns:
+            ``(plan, info)``; on a failed solve ``plan`` is the shifted previous plan.
+        """
+        if self.buffer is None:
+            raise RuntimeError("call reset(state) before the first step")
+        start = time.perf_counter()
+        theta = self.parameters(self.buffer.states, self.buffer.controls, self.planned())
+        inference = time.perf_counter() - start
+        plan, status = self.solver.solve(x0, theta, x_ref)
+        return plan, StepInfo(theta, status, status.solve_time_s, inference)
+
+    def observe(self, state, control) -> None:
+        """Record that ``control`` was applied from ``state`` (after each step)."""
+        if self.buffer is None:
+            raise RuntimeError("call reset(state) before observe")
+        self.buffer.push(state, control)

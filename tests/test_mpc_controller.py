@@ -1,0 +1,114 @@
+"""The HyperMPC loop (Algorithm 1): what the predictor sees, what the MPC gets, the oracle."""
+
+import numpy as np
+import pytest
+from conftest import assert_close
+
+from hypermpc.models import PENDULUM, PENDULUM_MPC
+from hypermpc.mpc import OCP, build_solver
+from hypermpc.mpc.controller import HyperMPC, PredictorParameters
+from hypermpc.predictors import ConstantPredictor
+from hypermpc.systems.pendulum.control import (
+    TINY_SWINGUP,
+    X_REF,
+    OracleParameters,
+    initial_states,
+    stage_costs,
+    swingup_ocp,
+)
+
+
+class Recorder:
+    """A parameter source that records its inputs and returns nominal θ per stage."""
+
+    def __init__(self, n_nodes):
+        self.n_nodes, self.calls = n_nodes, []
+
+    def __call__(self, history_states, history_controls, planned):
+        self.calls.append((history_states.copy(), history_controls.copy(), planned.copy()))
+        return np.tile(PENDULUM.nominal, (self.n_nodes, 1))
+
+
+def _controller(n_nodes=12, history=4, planned=6):
+    ocp = swingup_ocp(TINY_SWINGUP.__class__(n_nodes=n_nodes))
+    source = Recorder(n_nodes)
+    mpc = HyperMPC(build_solver(ocp), source, history_length=history, planned_length=planned,
+                   sample_time=0.01, nu=1, plan_controls=lambda plan: plan.x[1:, 2:3])
+    return mpc, source
+
+
+def test_loop_feeds_history_and_shifted_plan_of_applied_torques():
+    mpc, source = _controller()
+    x = np.array([0.3, 0.0, 0.0])
+    mpc.reset(x[:2])
+    applied, states, plans = [], [], []
+    for _ in range(6):
+        plan, info = mpc.step(x, X_REF)
+        assert info.status.success and info.theta.shape == (12, 5)
+        assert info.inference_s >= 0 and info.solve_s > 0
+        tau = plan.x[1, 2]
+        states.append(x[:2].copy())
+        applied.append(tau)
+        plans.append(plan)
+        mpc.observe(x[:2], [tau])
+        x = np.asarray(mpc.solver.ocp.discrete_dynamics(x, plan.u[0], PENDULUM.nominal)).ravel()
+    # first call: zero planned controls; pre-filled history of the initial state
+    hs, hc, planned = source.calls[0]
+    assert_close(planned, np.zeros((6, 1)), rtol=0)
+    assert_close(hs, np.tile([0.3, 0.0], (4, 1)), rtol=0)
+    # call k: the last T_o (state, applied torque) pairs, current state excluded …
+    hs, hc, planned = source.calls[5]
+    assert_close(hs, np.array(states[1:5]), rtol=0)
+    assert_close(hc[:, 0], applied[1:5], rtol=0)
+    # … and the previous plan's torques shifted by one step: τ at nodes 2 … 7 of plan 4
+    assert_close(planned[:, 0], plans[4].x[2:8, 2], rtol=0)
+    assert mpc.solver.n_builds == 1 and mpc.solver.n_calls == 6
+
+
+def test_step_before_reset_is_an_error():
+    mpc, _ = _controller()
+    with pytest.raises(RuntimeError, match="reset"):
+        mpc.step(np.zeros(3), X_REF)
+
+
+def test_constant_ocp_is_rejected():
+    ocp = OCP(PENDULUM_MPC, 5, 0.01, stage_cost=lambda x, u, r: 0 * x[0],
+              terminal_cost=lambda x, r: 0 * x[0], stage_parameters=False)
+    with pytest.raises(ValueError, match="stage_parameters=True"):
+        HyperMPC(build_solver(ocp), Recorder(5), history_length=2, planned_length=2,
+                 sample_time=0.01, nu=1)
+
+
+def test_predictor_parameters_return_theta_const_past_the_trained_horizon():
+    theta = np.array([1.2, 0.8, 0.1, 0.01, 0.9])
+    source = PredictorParameters(ConstantPredictor(PENDULUM, theta), n_nodes=30, dt=0.02,
+                                 sample_time=0.01, horizon=20)
+    out = source(np.zeros((5, 2)), np.zeros((5, 1)), np.zeros((20, 1)))
+    assert out.shape == (30, 5) and out.dtype == np.float64
+    assert_close(out, np.tile(theta, (30, 1)), rtol=1e-6)
+
+
+class FakeSimulator:
+    in_contact = True
+
+
+def test_oracle_zeroes_the_gear_ratio_only_while_the_gears_are_apart():
+    sim = FakeSimulator()
+    theta = np.array([1.0, 0.5, 0.1, 0.001, 1.7])
+    oracle = OracleParameters(theta, 8, sim)
+    assert_close(oracle(None, None, None), np.tile(theta, (8, 1)), rtol=0)
+    sim.in_contact = False
+    out = oracle(None, None, None)
+    assert_close(out[:, 4], np.zeros(8), rtol=0)
+    assert_close(out[:, :4], np.tile(theta[:4], (8, 1)), rtol=0)
+
+
+def test_stage_cost_wraps_the_angle_and_initial_states_are_seeded():
+    cfg = TINY_SWINGUP
+    x = np.array([[np.pi, 0, 0], [-np.pi, 0, 0], [3 * np.pi, 0, 0], [0.0, 0, 0]])
+    costs = stage_costs(x, np.zeros(4), cfg)
+    assert_close(costs[:3], np.zeros(3), atol=1e-20)
+    assert_close(costs[3], np.pi ** 2, rtol=1e-12)
+    a, b = initial_states(cfg), initial_states(cfg)
+    assert_close(a, b, rtol=0)
+    assert np.all(np.abs(a[:, 0]) <= np.pi / 2) and np.all(np.abs(a[:, 1]) <= 0.5)
