@@ -5,6 +5,7 @@ them never rebuilds anything and costs the same as constant parameters.
 """
 
 from hypermpc.mpc.buffers import HistoryBuffer, planned_controls
+from hypermpc.mpc.controller import HyperMPC, PredictorParameters, StepInfo
 from hypermpc.mpc.ocp import OCP
 from hypermpc.mpc.solver import (
     METHODS,
@@ -15,5 +16,6 @@ from hypermpc.mpc.solver import (
     build_solver,
 )
 
-__all__ = ["HistoryBuffer", "planned_controls", "OCP", "Plan", "SolveStatus", "MPCSolveError",
+__all__ = ["HistoryBuffer", "planned_controls", "HyperMPC", "PredictorParameters", "StepInfo",
+           "OCP", "Plan", "SolveStatus", "MPCSolveError",
            "MPCSolver", "build_solver", "METHODS"]

@@ -68,6 +68,7 @@ class SwingUpConfig:
         success_threshold: success when the final stage cost is below this.
         backlash_deg: the plant's free play on each side (None: no backlash).
         method: solver method (``"rti"`` real time, ``"sqp"``, ``"ipopt"``).
+        rti_iterations: Gauss–Newton SQP iterations per control step of ``"rti"``.
         integral_cost: weigh the stage costs by ``dt`` in the OCP (``Σ dt·ℓ_k + ℓ_N``, the
             discretised ``∫ℓ dt + ℓ_f``, as acados does in the reference); False: ``Σ ℓ_k +
             ℓ_N``.
@@ -87,6 +88,7 @@ class SwingUpConfig:
     backlash_deg: float | None = 15.0
     method: str = "rti"
     integral_cost: bool = True
+    rti_iterations: int = 1
 
     @property
     def n_steps(self) -> int:
@@ -251,7 +253,8 @@ def make_controller(name: str, run_dir: str | Path, config: SwingUpConfig, simul
     if run_config["model"] != "pendulum":
         raise ValueError(f"{run_dir}: a {run_config['model']!r} run cannot control the "
                          "pendulum; train one with `hypermpc train pendulum`")
-    solver = build_solver(swingup_ocp(config), config.method)
+    options = {"max_iter": config.rti_iterations} if config.method == "rti" else {}
+    solver = build_solver(swingup_ocp(config), config.method, **options)
     horizon, sample_time = run_config["horizon"], run_config["sample_time"]
     if name == "oracle":
         parameters = OracleParameters(np.asarray(predictor.theta_const), config.n_nodes,

@@ -381,8 +381,43 @@ def _mpc_section(payload: dict) -> str:
             v = mpc[name]["success_rate"]
             rows.append(f"- `{name}` success {pct(v)} % (target ≤ 20): "
                         + ("met" if v <= 0.2 else "**not met**"))
-    rows += ["", _MPC_NOTES]
+    rows += ["", _mpc_findings(mpc), "", _MPC_NOTES]
     return "\n".join(rows)
+
+
+def _mpc_findings(mpc: dict) -> str:
+    """What the closed-loop numbers say, written from the numbers themselves."""
+    order = sorted(mpc, key=lambda n: (-mpc[n]["success_rate"], mpc[n]["cost_mean"]))
+    text = ("Ranking by success rate (then cost): "
+            + " > ".join(f"`{n}` ({100 * mpc[n]['success_rate']:.0f} %)" for n in order) + ".")
+    history = [n for n in ("hd_l", "hyperpm", "hyperpm_eac") if n in mpc]
+    constant = [n for n in ("const_s", "const_l", "hd_s") if n in mpc]
+    if history and constant:
+        best_const = max(mpc[n]["success_rate"] for n in constant)
+        worst_hist = min(mpc[n]["success_rate"] for n in history)
+        if worst_hist > best_const:
+            text += (" Every model that reads the recent history (" + ", ".join(
+                f"`{n}`" for n in history) + ") swings up more often than every model "
+                "without a usable history (" + ", ".join(f"`{n}`" for n in constant) + "), "
+                "so the backlash is what makes the constant models fail, as in the paper.")
+    if "hyperpm" in mpc:
+        better = [n for n in mpc if n != "hyperpm"
+                  and mpc[n]["success_rate"] > mpc["hyperpm"]["success_rate"]]
+        if better:
+            text += (" **Not reproduced: HyperPM is not the best controller here** ("
+                     + ", ".join(f"`{n}`" for n in better) + " swing up more often). This "
+                     "matches our prediction results, where `hd_l` is far better than in "
+                     "the paper and the ablation without planned controls is as good as "
+                     "HyperPM: on our simulator the planned controls add little. A plausible "
+                     "reason we have not tested: the MPC's bang-bang torque plans (switching "
+                     "every ≈ 0.1 s) are unlike the training data's smooth random B-spline "
+                     "torques (15 control points over 10 s), so a predictor that conditions "
+                     "on the plan is fed inputs outside its training distribution.")
+    if "oracle" in mpc and mpc["oracle"]["success_rate"] <= 0.2:
+        text += (" The oracle fails as in the paper: gr = 0 held over the whole horizon "
+                 "tells the MPC it has no torque for 3.5 s whenever the gears are apart, "
+                 "and full torque for 3.5 s when they touch.")
+    return text
 
 
 _MPC_NOTES = (
