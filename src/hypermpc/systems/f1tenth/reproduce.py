@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import resource
 import time
 from pathlib import Path
 
@@ -189,11 +191,20 @@ def reproduce_f1tenth(out_dir: str | Path, preset_name: str = "quick", *,
     }
     payload["timing"]["report_s"] = time.perf_counter() - t_evaluated
     payload["timing"]["total_s"] = time.perf_counter() - t_start
+    payload["timing"].update(_machine_load())
     payload = _json_safe(payload)
     atomic_write_json(out / "results.json", payload)
     atomic_write_text(out / "report.md", _report(payload, metrics, figures, out))
     log(f"wrote {out / 'results.json'} and {out / 'report.md'}")
     return payload
+
+
+def _machine_load() -> dict:
+    """CPU seconds of this process and its finished workers, and the load average: wall
+    times on a shared machine are only comparable together with these."""
+    usage = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+    return {"cpu_s": sum(u.ru_utime + u.ru_stime for u in usage),
+            "cpu_count": os.cpu_count(), "load_average_1_5_15": list(os.getloadavg())}
 
 
 def _resolve_data(data_path: str | Path | None) -> Path:
@@ -506,6 +517,11 @@ def _report(payload: dict, metrics: dict, figures: list[Path], out: Path) -> str
               f"evaluation {t['evaluation_s']:.0f} s, figures and report {t['report_s']:.0f} s. "
               "Training per run (wall time in its process): " + ", ".join(
                   f"`{k}` {v:.0f} s" for k, v in t["train_s"].items()) + ".",
+              "", f"CPU time of all processes {t['cpu_s']:.0f} s on {t['cpu_count']} cores; "
+              "load average at the end (1, 5, 15 min): "
+              + ", ".join(f"{v:.1f}" for v in t["load_average_1_5_15"])
+              + ". A load above the core count means other jobs shared the machine and "
+              "stretched the wall times.",
               "", "Raw numbers: `results.json`.", ""]
     return "\n".join(lines)
 
@@ -587,8 +603,9 @@ def _eac_lines(eac: dict) -> list[str]:
         ours, paper = (("—", "—") if n == "hyperpm" else
                        (f"{r['deterioration_pct']:.2f}", f"{r['paper_deterioration_pct']:.2f}"))
         lines.append(f"| `{n}` | {r['error']:.4g} | {ours} | {r['paper_error']} | {paper} |")
-    lines += ["", "Deterioration = 100 (E − E_HyperPM) / E, the paper's definition (it "
-              "reproduces its 16.32 % and 10.22 %)."]
+    lines += ["", "Deterioration = 100 (E − E_HyperPM) / E, the paper's definition (its "
+              "printed 16.32 % and 10.22 % follow from it; from the rounded errors above the "
+              "first is 16.33 %)."]
     h, e = eac["hyperpm"]["error"], eac.get("hyperpm_eac", {}).get("error")
     if e is not None:
         lines += ["", "Removing the planned controls " + (
@@ -676,7 +693,8 @@ def _load_lines(load: dict, training: dict) -> list[str]:
         + ", ".join(f"{v:.2f}" for v in lt["pearson_per_run"]) + ". The physical F_zf is "
         "affine in a_x, so r = ±r(F_zf, −a_x) whatever h_cg (the sign of h_cg).",
         "- By lead (all test windows, HyperPM's F_zf at lead k vs −a_x at s + k): "
-        + ", ".join(f"k = {k}: {lead[k]:.2f}" for k in picks) + ".",
+        + ", ".join(f"k = {k}: {lead[k]:.2f}" for k in picks)
+        + f"; highest at k = {int(np.nanargmax(lead))} ({np.nanmax(lead):.2f}).",
         "- HyperPM's largest parameter variations (std of θ/θ_const over all test windows "
         "and horizon samples): " + ", ".join(
             f"{n} {v:.3f}" for n, v in lt["parameter_variation"].items()) + ".",
