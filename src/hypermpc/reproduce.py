@@ -12,6 +12,7 @@ import multiprocessing
 import os
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 from hypermpc.evaluation.metrics import paired_win_rate
@@ -117,7 +118,8 @@ def _train_one(system_name: str, name: str, data_path, runs_dir: Path, preset_na
 
     t0 = time.perf_counter()
     if reuse:
-        done = completed_run(runs_dir / name, spec, preset_name, seed)
+        train = get_system(system_name).preset(preset_name).train_config(name, seed=seed)
+        done = completed_run(runs_dir / name, spec, preset_name, seed, train)
         if done is not None:
             return {**done, "seconds": 0.0, "mode": spec.mode, "batch_size": spec.batch_size,
                     "status": "completed (reused)"}
@@ -134,8 +136,14 @@ def _train_one(system_name: str, name: str, data_path, runs_dir: Path, preset_na
             "mode": spec.mode, "batch_size": spec.batch_size}
 
 
-def completed_run(run_dir: Path, spec, preset_name: str, seed: int) -> dict | None:
-    """The outcome of an earlier completed run with the same settings, or None."""
+def completed_run(run_dir: Path, spec, preset_name: str, seed: int, train=None
+                  ) -> dict | None:
+    """The outcome of an earlier completed run with the same settings, or None.
+
+    Same settings: predictor spec, preset name, seed and, when ``train`` (the
+    :class:`~hypermpc.training.trainer.TrainConfig` it would be trained with) is given, the
+    whole optimisation schedule — a preset whose epochs changed must not reuse old runs.
+    """
     try:
         config = json.loads((Path(run_dir) / "config.json").read_text())
         history = json.loads((Path(run_dir) / "history.json").read_text())
@@ -145,7 +153,8 @@ def completed_run(run_dir: Path, spec, preset_name: str, seed: int) -> dict | No
         same_spec = PredictorSpec.from_dict(config["predictor"]) == spec
     except (KeyError, TypeError, ValueError):
         return None
-    same = (same_spec and config.get("preset") == preset_name
+    same_train = train is None or config.get("train") == json.loads(json.dumps(asdict(train)))
+    same = (same_spec and same_train and config.get("preset") == preset_name
             and config.get("train", {}).get("seed") == seed
             and history.get("stopped") == "completed" and (Path(run_dir) / "best.eqx").exists())
     if not same:

@@ -155,7 +155,8 @@ def _train_oracle_base(out: Path, preset, seed: int, reuse: bool, log) -> tuple[
     run_dir = out / "runs" / "oracle_base"
     spec = preset.spec("const_l")
     t0 = time.perf_counter()
-    done = completed_run(run_dir, spec, preset.name, seed) if reuse else None
+    train = preset.train_config("const_l", seed=seed)
+    done = completed_run(run_dir, spec, preset.name, seed, train) if reuse else None
     if done is None:
         result = train_run(PENDULUM_SYSTEM.name, "const_l", data, run_dir,
                            preset_name=preset.name, seed=seed)
