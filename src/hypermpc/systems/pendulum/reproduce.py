@@ -398,9 +398,10 @@ def _mpc_findings(mpc: dict) -> str:
         worst_hist = min(mpc[n]["success_rate"] for n in history)
         if worst_hist > best_const:
             text += (" Every model that reads the recent history (" + ", ".join(
-                f"`{n}`" for n in history) + ") swings up more often than every model "
-                "without a usable history (" + ", ".join(f"`{n}`" for n in constant) + "), "
-                "so the backlash is what makes the constant models fail, as in the paper.")
+                f"`{n}`" for n in history) + ") over a long horizon swings up more often "
+                "than every constant or single-step-trained model (" + ", ".join(
+                    f"`{n}`" for n in constant) + "): the backlash, which only the history "
+                "reveals, is what makes those fail, as in the paper.")
     if "hyperpm" in mpc:
         better = [n for n in mpc if n != "hyperpm"
                   and mpc[n]["success_rate"] > mpc["hyperpm"]["success_rate"]]
