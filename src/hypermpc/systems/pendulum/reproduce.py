@@ -397,8 +397,8 @@ def _mpc_findings(mpc: dict) -> str:
         best_const = max(mpc[n]["success_rate"] for n in constant)
         worst_hist = min(mpc[n]["success_rate"] for n in history)
         if worst_hist > best_const:
-            text += (" Every model that reads the recent history (" + ", ".join(
-                f"`{n}`" for n in history) + ") over a long horizon swings up more often "
+            text += (" Every history-reading model trained on the long horizon (" + ", ".join(
+                f"`{n}`" for n in history) + ") swings up more often "
                 "than every constant or single-step-trained model (" + ", ".join(
                     f"`{n}`" for n in constant) + "): the backlash, which only the history "
                 "reveals, is what makes those fail, as in the paper.")
