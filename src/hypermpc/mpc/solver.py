@@ -69,9 +69,6 @@ _QP_SILENT = {"hpipm": {}, "qrqp": {"print_iter": False, "print_header": False,
               "osqp": {"osqp": {"verbose": False}}, "daqp": {}, "piqp": {}}
 """Per-plugin options that keep the QP solvers quiet (each one spells it differently)."""
 
-_HPIPM_RETRY = {"hpipm": {"mode": "robust", "iter_max": 200}}
-"""HPIPM's robust mode, tried when the fast mode fails on a QP (``qp_retry``)."""
-
 
 @dataclass(frozen=True, eq=False)
 class Plan:
@@ -147,7 +144,7 @@ class _GaussNewtonSQP:
 
     def __init__(self, ocp: OCP, max_iter: int, tol: float, must_converge: bool,
                  qp_solver: str = "hpipm", qp_options: dict | None = None,
-                 hessian_regularisation: float = 0.0, qp_retry: dict | bool | None = None):
+                 hessian_regularisation: float = 0.0):
         if max_iter < 1:
             raise ValueError(f"max_iter must be >= 1, got {max_iter}")
         if hessian_regularisation < 0:
@@ -187,16 +184,8 @@ class _GaussNewtonSQP:
             options.update(N=n, nx=[ocp.nx] * (n + 1), nu=[ocp.nu] * n + [0],
                            ng=[0] * (n + 1), **_HPIPM_DEFAULTS)
         options.update(qp_options or {})
-        sparsity = {"h": hessian.sparsity(), "a": jac.sparsity()}
-        self.qp = ca.conic("mpc_qp", qp_solver, sparsity, options)
-        # A second, slower but more robust configuration of the same QP solver, tried only
-        # when the fast one fails (degenerate QPs, e.g. a bang-bang torque plan with a
-        # near-zero control weight, stall HPIPM's speed mode at its iteration limit).
-        if qp_retry is True:
-            qp_retry = _HPIPM_RETRY if qp_solver == "hpipm" else None
-        self.qp_retry = (ca.conic("mpc_qp_retry", qp_solver, sparsity,
-                                  {**options, **qp_retry}) if qp_retry else None)
-        self.n_qp_retries = 0
+        self.qp = ca.conic("mpc_qp", qp_solver, {"h": hessian.sparsity(), "a": jac.sparsity()},
+                           options)
 
     def iterate(self, w, x0, theta, x_ref):
         """Run the SQP from ``w``; returns ``(w, status, iterations, message)``."""
@@ -206,17 +195,12 @@ class _GaussNewtonSQP:
             if not np.isfinite(float(checksum)):
                 return w, "non_finite", it, ("NaN or inf in the model, cost or derivatives at "
                                              "the current iterate; check θ and the warm start")
-            qp_args = dict(h=hessian, g=gradient, a=jac, lba=neg_gaps, uba=neg_gaps,
-                           lbx=lower, ubx=upper)
             try:
-                sol = self.qp(**qp_args)
-                stats = self.qp.stats()
-                if not stats["success"] and self.qp_retry is not None:
-                    self.n_qp_retries += 1
-                    sol = self.qp_retry(**qp_args)
-                    stats = self.qp_retry.stats()
+                sol = self.qp(h=hessian, g=gradient, a=jac, lba=neg_gaps, uba=neg_gaps,
+                              lbx=lower, ubx=upper)
             except RuntimeError as err:  # CasADi's input checks (e.g. lbx > ubx)
                 return w, "solver_failure", it, _last_line(err)
+            stats = self.qp.stats()
             if not stats["success"]:
                 code = stats.get("return_status")
                 words = _HPIPM_STATUS.get(code, str(code)) if isinstance(code, int) else code
@@ -277,10 +261,8 @@ class _Ipopt:
         return w_new, status, int(stats.get("iter_count", 0)), f"IPOPT: {ipopt_status}"
 
 
-_OPTIONS = {"rti": {"max_iter", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_retry"},
-            "sqp": {"max_iter", "tol", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_retry"},
+_OPTIONS = {"rti": {"max_iter", "qp_solver", "qp_options", "hessian_regularisation"},
+            "sqp": {"max_iter", "tol", "qp_solver", "qp_options", "hessian_regularisation"},
             "ipopt": {"ipopt_options"}}
 
 
@@ -427,11 +409,7 @@ def build_solver(ocp: OCP, method: str = "rti", **options) -> MPCSolver:
         **options: ``raise_on_failure`` (all methods); ``max_iter``, ``qp_solver``
             (``"hpipm"``; ``"qrqp"``, ``"osqp"``, ``"daqp"``, ``"piqp"`` for comparison),
             ``qp_options`` (passed to ``casadi.conic``), ``hessian_regularisation`` (added
-            to the Gauss–Newton Hessian's diagonal), ``qp_retry`` (options merged into a
-            second instance of the QP solver that re-solves a QP the first one failed on;
-            True = HPIPM's robust mode; default None: no retry — on the swing-up's failed
-            QPs the robust mode failed too and only added time) for
-            ``"rti"``/``"sqp"``; ``tol`` for
+            to the Gauss–Newton Hessian's diagonal) for ``"rti"``/``"sqp"``; ``tol`` for
             ``"sqp"``; ``ipopt_options`` (without the ``ipopt.`` prefix) for ``"ipopt"``.
 
     Returns:

@@ -105,31 +105,23 @@ ORACLE_EPISODES = {"quick": 100, "paper": 360, "tiny": 12}
 """Episodes of no-backlash data the oracle's constant model is trained on, per preset."""
 
 
-def _wrap_casadi(e):
-    return ca.atan2(ca.sin(e), ca.cos(e))
-
-
-def _wrap(e):
-    return np.arctan2(np.sin(e), np.cos(e))
+def _stage_cost(config: SwingUpConfig, x, u, r):
+    """ℓ = eᵀQe + uᵀRu with the angle error wrapped (CasADi); the one definition of the cost."""
+    e = x - r
+    e = ca.vertcat(ca.atan2(ca.sin(e[0]), ca.cos(e[0])), e[1:])
+    return ca.bilin(np.diag(config.q), e, e) + config.r * ca.sumsqr(u)
 
 
 def swingup_ocp(config: SwingUpConfig) -> OCP:
     """The swing-up OCP (stage-wise θ, wrapped angle error)."""
-    q = np.diag(config.q)
-
-    def error(x, r):
-        e = x - r
-        return ca.vertcat(_wrap_casadi(e[0]), e[1:])
-
     weight = config.dt if config.integral_cost else 1.0
+    zero = ca.DM.zeros(1)
 
     def stage(x, u, r):
-        e = error(x, r)
-        return weight * (ca.bilin(q, e, e) + config.r * ca.sumsqr(u))
+        return weight * _stage_cost(config, x, u, r)
 
     def terminal(x, r):
-        e = error(x, r)
-        return config.terminal_scale * ca.bilin(q, e, e)
+        return config.terminal_scale * _stage_cost(config, x, zero, r)
 
     tau = config.tau_max
     return OCP(PENDULUM_MPC, config.n_nodes, config.dt, stage_cost=stage, terminal_cost=terminal,
@@ -138,10 +130,12 @@ def swingup_ocp(config: SwingUpConfig) -> OCP:
 
 
 def stage_costs(x: np.ndarray, u: np.ndarray, config: SwingUpConfig) -> np.ndarray:
-    """``ℓ(x_t, u_t)`` for ``x [T, 3]``, ``u [T]`` (wrapped angle error)."""
-    e = np.asarray(x, dtype=float) - X_REF
-    e[:, 0] = _wrap(e[:, 0])
-    return e ** 2 @ np.asarray(config.q) + config.r * np.asarray(u, dtype=float) ** 2
+    """``ℓ(x_t, u_t)`` for ``x [T, 3]``, ``u [T]`` (wrapped angle error, no dt weight)."""
+    xs, us = ca.SX.sym("x", 3), ca.SX.sym("u", 1)
+    ell = ca.Function("ell", [xs, us], [_stage_cost(config, xs, us, ca.DM(X_REF))])
+    x = np.asarray(x, dtype=float).reshape(-1, 3)
+    u = np.asarray(u, dtype=float).reshape(1, -1)
+    return np.asarray(ell.map(x.shape[0])(x.T, u)).ravel()
 
 
 def initial_states(config: SwingUpConfig) -> np.ndarray:
@@ -166,6 +160,11 @@ class OracleParameters:
         self.n_nodes = n_nodes
         self.gr_index = PENDULUM.parameter_index("gr")
         self.simulator = simulator
+
+    @property
+    def theta_const(self) -> np.ndarray:
+        """The no-backlash model's θ (gears in contact)."""
+        return self.theta
 
     def __call__(self, history_states, history_controls, planned) -> np.ndarray:
         theta = self.theta.copy()
@@ -295,11 +294,8 @@ def run_controller(name: str, run_dir: str | Path, config: SwingUpConfig,
     summary = summarise(episodes)
     summary["seconds"] = time.perf_counter() - t0
     summary["solver_builds"] = controller.solver.n_builds
-    source = controller.parameters
-    theta_const = getattr(source, "theta_const", None)
-    if theta_const is None:
-        theta_const = source.theta
-    return {"summary": summary, "episodes": episodes, "theta_const": np.asarray(theta_const)}
+    return {"summary": summary, "episodes": episodes,
+            "theta_const": np.asarray(controller.parameters.theta_const)}
 
 
 def summarise(episodes: list[EpisodeResult]) -> dict:
