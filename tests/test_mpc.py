@@ -8,6 +8,7 @@ from conftest import assert_close
 from hypermpc.integrate import rk4_step
 from hypermpc.models import PENDULUM_MPC, DynamicsModel, Parameter, Variable
 from hypermpc.mpc import OCP, MPCSolveError, Plan, build_solver
+from hypermpc.mpc.solver import _kkt_residual
 
 
 def _double_integrator(ops, x, u, theta):
@@ -205,3 +206,63 @@ def test_plan_shift_repeats_the_last_node():
     shifted = plan.shifted()
     assert_close(shifted.x, [[2, 3], [4, 5], [6, 7], [6, 7]], rtol=0)
     assert_close(shifted.u, [[1], [2], [2]], rtol=0)
+
+
+def test_kkt_residual_of_a_one_dimensional_qp():
+    # min ½x² − 2x s.t. 0 ≤ x ≤ 1: x* = 1 on the upper bound with λ_x = 1 (x + g + λ = 0).
+    data = dict(h=ca.DM([[1.0]]), g=[-2.0], a=ca.DM.zeros(0, 1), b=ca.DM.zeros(0, 1),
+                lbx=[0.0], ubx=[1.0])
+    assert _kkt_residual(**data, x=[1.0], lam_a=ca.DM.zeros(0, 1), lam_x=[1.0]) < 1e-15
+    # a wrong multiplier breaks stationarity: |1 − 2 + 0| / max(1, |g|) = 0.5
+    assert _kkt_residual(**data, x=[1.0], lam_a=ca.DM.zeros(0, 1), lam_x=[0.0]) == 0.5
+    # interior point with a bound multiplier: stationarity holds, complementarity does not
+    assert _kkt_residual(**data, x=[0.5], lam_a=ca.DM.zeros(0, 1), lam_x=[1.5]) == 0.75
+    # bound violation over max(1, |b|)
+    assert _kkt_residual(**data, x=[1.25], lam_a=ca.DM.zeros(0, 1), lam_x=[0.75]) == 0.25
+
+
+def _swing_qps(qp_options=None, steps=40):
+    """KKT residuals of the QPs of a closed-loop real-time swing-up (torque bound active)."""
+    ocp = OCP(PENDULUM_MPC, 150, 0.02,
+              stage_cost=lambda x, u, r: 0.02 * (ca.bilin(np.diag([1.0, 0.1, 0.001]), x - r,
+                                                          x - r) + 1e-8 * ca.sumsqr(u)),
+              terminal_cost=lambda x, r: 10 * ca.bilin(np.diag([1.0, 0.1, 0.001]), x - r, x - r),
+              x_lower=[-np.inf, -np.inf, -1.0], x_upper=[np.inf, np.inf, 1.0])
+    options = {} if qp_options is None else {"qp_options": qp_options}
+    solver = build_solver(ocp, "rti", **options)
+    backend = solver._backend
+    x, theta, residuals = np.array([0.3, 0.0, 0.0]), PENDULUM_MPC.nominal, []
+    for _ in range(steps):
+        w = solver._pack(solver.last_plan.shifted() if solver.last_plan else solver.cold_start(x))
+        z = np.concatenate([w, x, solver._theta_vector(theta), solver._x_ref_vector(X_REF_UP)])
+        h, g, a, b, lower, upper, _ = backend.linearise(z)
+        plan, status = solver.solve(x, theta, X_REF_UP)
+        sol = backend.qp(h=h, g=g, a=a, lba=b, uba=b, lbx=lower, ubx=upper)
+        residuals.append(_kkt_residual(h, g, a, b, lower, upper, sol["x"], sol["lam_a"],
+                                       sol["lam_x"], backend.inf))
+        x = plan.x[1]
+    return np.array(residuals)
+
+
+def test_default_qp_settings_solve_the_swing_up_qps():
+    # Regression: HPIPM's speed_abs mode (our old default) checks only complementarity and
+    # declared success on swing-up QPs whose stationarity residual was far from zero.
+    assert _swing_qps().max() < 1e-6
+    hpipm = {"inf": 1e6, "hpipm": {"mode": "speed_abs", "res_m_max": 1e-10, "iter_max": 30}}
+    assert _swing_qps(hpipm).max() > 1e-3
+
+
+def test_unconverged_qp_step_is_a_failure_unless_accepted():
+    ocp = _pendulum_ocp()
+    x0, theta = np.array([0.2, 0.5, 0.0]), PENDULUM_MPC.nominal
+    two_iterations = {"inf": 1e6, "hpipm": {"mode": "balance", "iter_max": 2}}
+    _, status = build_solver(ocp, "rti", qp_options=two_iterations).solve(x0, theta, X_REF_UP)
+    assert not status.success and "KKT residual" in status.message, status
+    assert status.inexact_qp == 0
+    residual = float(status.message.split("KKT residual ")[1].rstrip(")"))
+    loose = build_solver(ocp, "rti", qp_options=two_iterations, qp_accept_tol=2 * residual)
+    plan, status = loose.solve(x0, theta, X_REF_UP)
+    assert status.success and status.inexact_qp == 1, status
+    assert np.isfinite(plan.x).all()
+    with pytest.raises(ValueError, match="qp_accept_tol"):
+        build_solver(ocp, "rti", qp_accept_tol=-1.0)

@@ -189,8 +189,11 @@ def reproduce(system, preset, out_dir, data_path, seed, reuse_runs, workers):
 @click.option("--no-backlash", is_flag=True, help="Control the pendulum without backlash.")
 @click.option("--method", type=click.Choice(["rti", "sqp", "ipopt"]), default="rti",
               show_default=True, help="MPC solver.")
+@click.option("--terminal-scale", type=click.FloatRange(min=0), default=10.0,
+              show_default=True,
+              help="Terminal weight = this × Q (the paper: 10; the reference code: 350).")
 def control(system, run_dir, out_dir, episodes, seed, nodes, seconds, oracle, no_backlash,
-            method):
+            method, terminal_scale):
     """Swing-up with HyperMPC: a trained predictor feeds stage-wise parameters to the MPC."""
     from dataclasses import asdict, replace
 
@@ -206,7 +209,7 @@ def control(system, run_dir, out_dir, episodes, seed, nodes, seconds, oracle, no
     name = "oracle" if oracle else run_config["predictor"]["name"]
     config = replace(QUICK_SWINGUP, n_episodes=episodes, seed=seed, n_nodes=nodes,
                      episode_s=seconds, backlash_deg=None if no_backlash else 15.0,
-                     method=method)
+                     method=method, terminal_scale=terminal_scale)
     try:
         result = run_controller(name, run_dir, config,
                                 log=lambda m: click.echo(m, err=True))

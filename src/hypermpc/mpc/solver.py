@@ -19,7 +19,9 @@ Methods (``build_solver(ocp, method=...)``):
     + HPIPM with 1 iteration 1.25 (1e-8, the generic NLP-solver overhead per call);
     FATROP with 1 / 3 iterations 1.7 / 2.3 (8e-3 / 1e-3: an interior-point NLP solver
     does not warm-start within so few iterations); IPOPT 6.6. HPIPM is the fastest
-    correct one, and its Riccati recursion keeps the cost linear in ``N``.
+    correct one, and its Riccati recursion keeps the cost linear in ``N``. (These figures
+    used HPIPM's ``speed_abs`` mode; the default is now ``speed``, see
+    ``_HPIPM_DEFAULTS``.)
 ``"sqp"``
     The same Gauss–Newton SQP with full steps, iterated until the step is below ``tol``
     (default 1e-8, infinity norm); reaching ``max_iter`` (default 50) is a failure.
@@ -30,6 +32,16 @@ Every call returns a :class:`SolveStatus`. On failure (QP/NLP solver failure, Na
 the result, iteration limit of ``"sqp"``/``"ipopt"``) the returned plan is the warm start
 (the shifted previous plan by default), so a controller can keep applying its open-loop
 continuation, or, with ``raise_on_failure=True``, :class:`MPCSolveError` is raised.
+A failed QP's message carries the KKT residual of the point the QP solver stopped at.
+
+``qp_accept_tol`` (``"rti"``/``"sqp"``, default 0: off) accepts a QP step that the QP solver
+did not declare converged (HPIPM's iteration or step-length limit) when its relative KKT
+residual, checked here, is at most this value; such calls count ``SolveStatus.inexact_qp``.
+acados' SQP takes an iteration-limited QP step without a check. Off by default because on the
+pendulum swing-up it made control worse: the unconverged steps had the right first control
+(1e-8 from the exact QP solution) but exploding states late in the horizon, which then
+warm-started the next step (HPIPM balance mode: HyperPM 0 of 20 swing-ups with 1e-5 against
+12 of 20 with the shifted-plan fallback).
 """
 
 from __future__ import annotations
@@ -52,17 +64,21 @@ _HPIPM_STATUS = {0: "solved", 1: "maximum number of iterations reached",
                  2: "minimum step length reached", 3: "NaN in the computations",
                  4: "inconsistent equality constraints"}
 
-_HPIPM_DEFAULTS = {"inf": 1e6,
-                   "hpipm": {"mode": "speed_abs", "res_m_max": 1e-10, "iter_max": 30}}
+_HPIPM_DEFAULTS = {"inf": 1e6, "hpipm": {"mode": "speed", "iter_max": 50}}
 """HPIPM settings, measured on the pendulum OCP (see the module docstring).
 
 CasADi passes every variable to HPIPM as a box constraint and replaces ±inf by ``inf``;
-with its default 1e8 the huge slacks stall the relative-tolerance modes and bias the
-absolute one (5e-5 error near weakly active bounds). 1e6 bounds only the QP *step* and
-gives 3e-8 agreement with IPOPT in 4–6 QP iterations. ``speed_abs`` was the fastest
-accurate mode (0.57 ms per RTI step at N = 80 against 0.78 ms for ``balance``, which is
-more accurate, 3e-10, and more robust: pass ``qp_options={"hpipm": {"mode": "balance"}}``).
+with its default 1e8 the huge slacks stall the interior point; 1e6 bounds only the QP
+*step*. ``speed`` and ``balance`` check all four KKT residuals (stationarity, equality,
+inequality, complementarity) before they report success. ``speed_abs`` (the fastest mode, our
+default until 2026-12-15) checks only the complementarity: on swing-up QPs (N = 350) it
+reported success with relative stationarity residuals of 1e-4 … 1e6 (see
+:func:`_kkt_residual`), i.e. wrong steps; on the same QPs ``speed`` stayed below 4e-7 and
+``balance`` (iterative refinement) below 2e-8 at ≈ 1.25× the time of ``speed``; ``speed``
+also stopped at its iteration limit less often on the hardest QPs. ``iter_max`` 50 is acados'
+default.
 """
+
 
 _QP_SILENT = {"hpipm": {}, "qrqp": {"print_iter": False, "print_header": False,
                                     "print_info": False},
@@ -114,6 +130,10 @@ class SolveStatus:
         iterations: SQP iterations (``"rti"``/``"sqp"``) or IPOPT iterations.
         solve_time_s: wall time of the whole call in seconds.
         message: the underlying solver's own words.
+        inexact_qp: QP steps of this call that the QP solver did not declare converged
+            (HPIPM's iteration or step-length limit) but whose KKT residual, checked by us,
+            was below ``qp_accept_tol`` and which were therefore taken (as acados' SQP does
+            with an iteration-limited QP, except that acados does not check).
     """
 
     success: bool
@@ -121,6 +141,7 @@ class SolveStatus:
     iterations: int
     solve_time_s: float
     message: str
+    inexact_qp: int = 0
 
 
 class MPCSolveError(RuntimeError):
@@ -139,12 +160,40 @@ def _last_line(err: Exception) -> str:
     return lines[-1] if lines else type(err).__name__
 
 
+def _kkt_residual(h, g, a, b, lbx, ubx, x, lam_a, lam_x, inf: float = np.inf) -> float:
+    """Relative KKT residual of a point of ``min ½xᵀHx + gᵀx s.t. Ax = b, lbx ≤ x ≤ ubx``.
+
+    CasADi's multiplier convention: ``Hx + g + Aᵀλ_a + λ_x = 0`` with ``λ_x > 0`` on an upper
+    and ``< 0`` on a lower bound. Returns the largest of the stationarity residual over
+    ``max(1, ‖g‖∞)``, the equality and bound violations over ``max(1, ‖b‖∞)`` and the
+    complementarity ``|λ_i|·slack_i`` (bounds beyond ``±inf`` are taken at ``±inf``, as the
+    QP solver saw them). Sparse CasADi matrices and vectors or NumPy arrays.
+    """
+    def vec(v):
+        return np.asarray(ca.DM(v)).ravel()
+
+    def norm(v):
+        return np.max(np.abs(v), initial=0.0)
+
+    h, a = ca.DM(h), ca.DM(a)
+    g, b, x, lam_a, lam_x = (vec(v) for v in (g, b, x, lam_a, lam_x))
+    lbx, ubx = np.maximum(vec(lbx), -inf), np.minimum(vec(ubx), inf)
+    hx, ax, atl = (vec(v) for v in (ca.mtimes(h, x), ca.mtimes(a, x), ca.mtimes(a.T, lam_a)))
+    stationarity = norm(hx + g + atl + lam_x) / max(1.0, norm(g))
+    violation = max(norm(ax - b), np.max(lbx - x, initial=0.0),
+                    np.max(x - ubx, initial=0.0)) / max(1.0, norm(b))
+    slack = np.where(lam_x > 0, ubx - x, x - lbx)
+    complementarity = np.max(np.abs(lam_x * slack), initial=0.0)
+    residual = max(stationarity, violation, complementarity)
+    return float(residual) if np.isfinite(residual) else np.inf
+
+
 class _GaussNewtonSQP:
     """Full-step Gauss–Newton SQP on the transcription; the QP in the step ``Δw``."""
 
     def __init__(self, ocp: OCP, max_iter: int, tol: float, must_converge: bool,
                  qp_solver: str = "hpipm", qp_options: dict | None = None,
-                 hessian_regularisation: float = 0.0):
+                 hessian_regularisation: float = 0.0, qp_accept_tol: float = 0.0):
         if max_iter < 1:
             raise ValueError(f"max_iter must be >= 1, got {max_iter}")
         if hessian_regularisation < 0:
@@ -153,7 +202,11 @@ class _GaussNewtonSQP:
         if qp_solver not in _QP_SILENT or not ca.has_conic(qp_solver):
             raise ValueError(f"qp_solver {qp_solver!r} is not available; choose from "
                              f"{[s for s in _QP_SILENT if ca.has_conic(s)]}")
+        if not qp_accept_tol >= 0:
+            raise ValueError(f"qp_accept_tol must be >= 0 (0: never accept an unconverged QP "
+                             f"step), got {qp_accept_tol}")
         self.max_iter, self.tol, self.must_converge = max_iter, tol, must_converge
+        self.accept_tol = qp_accept_tol
         tr = ocp.transcription
         hessian, gradient = ca.hessian(tr.objective, tr.w)
         if hessian_regularisation > 0:
@@ -184,38 +237,46 @@ class _GaussNewtonSQP:
             options.update(N=n, nx=[ocp.nx] * (n + 1), nu=[ocp.nu] * n + [0],
                            ng=[0] * (n + 1), **_HPIPM_DEFAULTS)
         options.update(qp_options or {})
+        self.inf = float(options.get("inf", 1e8)) if qp_solver == "hpipm" else np.inf
         self.qp = ca.conic("mpc_qp", qp_solver, {"h": hessian.sparsity(), "a": jac.sparsity()},
                            options)
 
     def iterate(self, w, x0, theta, x_ref):
-        """Run the SQP from ``w``; returns ``(w, status, iterations, message)``."""
+        """Run the SQP from ``w``; returns ``(w, status, iterations, inexact, message)``."""
         z = np.concatenate([w, x0, theta, x_ref])
+        inexact = 0
         for it in range(1, self.max_iter + 1):
             hessian, gradient, jac, neg_gaps, lower, upper, checksum = self.linearise(z)
             if not np.isfinite(float(checksum)):
-                return w, "non_finite", it, ("NaN or inf in the model, cost or derivatives at "
-                                             "the current iterate; check θ and the warm start")
+                return w, "non_finite", it, inexact, (
+                    "NaN or inf in the model, cost or derivatives at the current iterate; "
+                    "check θ and the warm start")
             try:
                 sol = self.qp(h=hessian, g=gradient, a=jac, lba=neg_gaps, uba=neg_gaps,
                               lbx=lower, ubx=upper)
             except RuntimeError as err:  # CasADi's input checks (e.g. lbx > ubx)
-                return w, "solver_failure", it, _last_line(err)
+                return w, "solver_failure", it, inexact, _last_line(err)
             stats = self.qp.stats()
             if not stats["success"]:
                 code = stats.get("return_status")
                 words = _HPIPM_STATUS.get(code, str(code)) if isinstance(code, int) else code
-                return w, "solver_failure", it, f"QP solver failed: {words}"
+                residual = _kkt_residual(hessian, gradient, jac, neg_gaps, lower, upper,
+                                         sol["x"], sol["lam_a"], sol["lam_x"], self.inf)
+                if not residual <= self.accept_tol:
+                    return w, "solver_failure", it, inexact, (f"QP solver failed: {words} (KKT "
+                                                     f"residual {residual:.1e})")
+                inexact += 1
             step = np.asarray(sol["x"]).ravel()
             if not np.isfinite(step).all():
-                return w, "non_finite", it, "NaN or inf in the QP step"
+                return w, "non_finite", it, inexact, "NaN or inf in the QP step"
             w = w + step
             z[:self.n_w] = w
             if self.must_converge and np.max(np.abs(step), initial=0.0) <= self.tol:
-                return w, "success", it, f"converged: step <= {self.tol:g}"
+                return w, "success", it, inexact, f"converged: step <= {self.tol:g}"
         if self.must_converge:
-            return w, "iteration_limit", self.max_iter, (
+            return w, "iteration_limit", self.max_iter, inexact, (
                 f"no convergence in max_iter = {self.max_iter} SQP iterations")
-        return w, "success", self.max_iter, f"{self.max_iter} real-time iteration(s)"
+        return w, "success", self.max_iter, inexact, f"{self.max_iter} real-time iteration(s)"
 
 
 _IPOPT_STATUS = {"Solve_Succeeded": "success", "Solved_To_Acceptable_Level": "success",
@@ -244,25 +305,27 @@ class _Ipopt:
         self.w_lower, self.w_upper = tr.w_lower, tr.w_upper
 
     def iterate(self, w, x0, theta, x_ref):
-        """Solve from the primal guess ``w``; returns ``(w, status, iterations, message)``."""
+        """Solve from the primal guess ``w``; returns ``(w, status, iterations, 0, message)``."""
         lower, upper = self.w_lower.copy(), self.w_upper.copy()
         lower[:self.nx] = upper[:self.nx] = x0
         try:
             sol = self.nlp(x0=w, p=np.concatenate([theta, x_ref]), lbx=lower, ubx=upper,
                            lbg=0.0, ubg=0.0)
         except RuntimeError as err:  # CasADi's input checks and evaluation errors
-            return w, "solver_failure", 0, _last_line(err)
+            return w, "solver_failure", 0, 0, _last_line(err)
         stats = self.nlp.stats()
         ipopt_status = str(stats.get("return_status", "unknown"))
         status = _IPOPT_STATUS.get(ipopt_status, "solver_failure")
         w_new = np.asarray(sol["x"]).ravel()
         if status == "success" and not np.isfinite(w_new).all():
             status = "non_finite"
-        return w_new, status, int(stats.get("iter_count", 0)), f"IPOPT: {ipopt_status}"
+        return w_new, status, int(stats.get("iter_count", 0)), 0, f"IPOPT: {ipopt_status}"
 
 
-_OPTIONS = {"rti": {"max_iter", "qp_solver", "qp_options", "hessian_regularisation"},
-            "sqp": {"max_iter", "tol", "qp_solver", "qp_options", "hessian_regularisation"},
+_OPTIONS = {"rti": {"max_iter", "qp_solver", "qp_options", "hessian_regularisation",
+                    "qp_accept_tol"},
+            "sqp": {"max_iter", "tol", "qp_solver", "qp_options", "hessian_regularisation",
+                    "qp_accept_tol"},
             "ipopt": {"ipopt_options"}}
 
 
@@ -385,7 +448,7 @@ class MPCSolver:
         if warm_start is None:
             warm_start = (self.last_plan.shifted() if self.last_plan is not None
                           else self.cold_start(x0))
-        w, status, iterations, message = self._backend.iterate(
+        w, status, iterations, inexact, message = self._backend.iterate(
             self._pack(warm_start), x0, theta_vec, x_ref_vec)
         success = status == "success"
         plan = self._unpack(w) if success else warm_start
@@ -393,7 +456,7 @@ class MPCSolver:
         self.n_failures += not success
         self.last_plan = plan
         self.last_status = SolveStatus(success, status, iterations,
-                                       time.perf_counter() - start, message)
+                                       time.perf_counter() - start, message, inexact)
         if not success and self.raise_on_failure:
             raise MPCSolveError(self.last_status)
         return plan, self.last_status
@@ -409,8 +472,10 @@ def build_solver(ocp: OCP, method: str = "rti", **options) -> MPCSolver:
         **options: ``raise_on_failure`` (all methods); ``max_iter``, ``qp_solver``
             (``"hpipm"``; ``"qrqp"``, ``"osqp"``, ``"daqp"``, ``"piqp"`` for comparison),
             ``qp_options`` (passed to ``casadi.conic``), ``hessian_regularisation`` (added
-            to the Gauss–Newton Hessian's diagonal) for ``"rti"``/``"sqp"``; ``tol`` for
-            ``"sqp"``; ``ipopt_options`` (without the ``ipopt.`` prefix) for ``"ipopt"``.
+            to the Gauss–Newton Hessian's diagonal), ``qp_accept_tol`` (take an unconverged
+            QP step whose relative KKT residual is at most this; default 0, off) for
+            ``"rti"``/``"sqp"``; ``tol`` for ``"sqp"``; ``ipopt_options`` (without the
+            ``ipopt.`` prefix) for ``"ipopt"``.
 
     Returns:
         An :class:`MPCSolver`.

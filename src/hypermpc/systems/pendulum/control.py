@@ -62,7 +62,10 @@ class SwingUpConfig:
         seed: seed of the initial states (the same for every controller).
         q: state weights of ``[q, dq, τ]``.
         r: control weight.
-        terminal_scale: terminal weight = ``terminal_scale·Q``.
+        terminal_scale: terminal weight = ``terminal_scale·Q``: 10 as in the paper and the
+            issue; the reference code used 350 (``Qe_scaler·N``, not weighted by dt), with
+            which every controller of the quick runs swings up, ``const_s`` included (see
+            docs/decisions.md).
         tau_max: torque bound, N m.
         dtau_max: torque-rate bound, N m/s.
         success_threshold: success when the final stage cost is below this.
@@ -189,6 +192,9 @@ class EpisodeResult:
         success: ``final_cost < success_threshold``.
         failed_steps: steps whose solve failed.
         solve_ms, inference_ms: ``[T]`` per-step times.
+        statuses: failure messages and how often each occurred.
+        inexact_steps: steps that took an unconverged but KKT-checked QP step
+            (:attr:`~hypermpc.mpc.solver.SolveStatus.inexact_qp`).
     """
 
     x0: np.ndarray
@@ -204,6 +210,7 @@ class EpisodeResult:
     solve_ms: np.ndarray
     inference_ms: np.ndarray
     statuses: dict = field(default_factory=dict)
+    inexact_steps: int = 0
 
 
 def run_episode(controller: HyperMPC, simulator, x0, config: SwingUpConfig) -> EpisodeResult:
@@ -214,7 +221,7 @@ def run_episode(controller: HyperMPC, simulator, x0, config: SwingUpConfig) -> E
     T = config.n_steps
     states, applied, contact = [], np.zeros(T), []
     thetas, solve_ms, inference_ms = [], np.zeros(T), np.zeros(T)
-    failed, statuses = 0, {}
+    failed, inexact, statuses = 0, 0, {}
     for t in range(T):
         x = np.array([obs[0], obs[1], tau_prev])
         states.append(x)
@@ -224,6 +231,7 @@ def run_episode(controller: HyperMPC, simulator, x0, config: SwingUpConfig) -> E
         applied[t] = tau
         thetas.append(info.theta[0])
         solve_ms[t], inference_ms[t] = info.solve_s * 1e3, info.inference_s * 1e3
+        inexact += info.status.inexact_qp > 0
         if not info.status.success:
             failed += 1
             key = info.status.message
@@ -240,7 +248,7 @@ def run_episode(controller: HyperMPC, simulator, x0, config: SwingUpConfig) -> E
     return EpisodeResult(np.asarray(x0, float), states, applied, np.asarray(contact),
                          np.asarray(thetas), costs, float(config.dt * costs.sum()), final,
                          final < config.success_threshold, failed, solve_ms, inference_ms,
-                         statuses)
+                         statuses, inexact)
 
 
 def make_controller(name: str, run_dir: str | Path, config: SwingUpConfig, simulator
@@ -311,6 +319,8 @@ def summarise(episodes: list[EpisodeResult]) -> dict:
         "success_rate": float(success.mean()),
         "solver_failure_rate": float(np.mean([e.failed_steps > 0 for e in episodes])),
         "failed_step_fraction": float(sum(e.failed_steps for e in episodes) / max(steps, 1)),
+        "inexact_qp_step_fraction": float(sum(e.inexact_steps for e in episodes)
+                                          / max(steps, 1)),
         "solve_ms_median": float(np.median(solve)),
         "solve_ms_p95": float(np.percentile(solve, 95)),
         "inference_ms_median": float(np.median(inference)),
