@@ -22,6 +22,17 @@ def data_dir(tmp_path_factory, runner):
     return out
 
 
+def test_generate_appends_bang_bang_episodes(runner, tmp_path):
+    from hypermpc.data import load_dataset
+    from hypermpc.models import PENDULUM
+
+    out = tmp_path / "mixed"
+    result = runner.invoke(main, ["generate", "pendulum", "--out", str(out), "--episodes", "2",
+                                  "--bang-bang-episodes", "1", "--seed", "1"])
+    assert result.exit_code == 0 and "wrote 3 episodes" in result.output, result.output
+    assert list(load_dataset(out, PENDULUM).ids) == ["episode_0", "episode_1", "bang_bang_0"]
+
+
 @pytest.mark.parametrize("command", ["generate", "train", "evaluate", "reproduce", "control"])
 def test_every_command_has_help(runner, command):
     result = runner.invoke(main, [command, "--help"])

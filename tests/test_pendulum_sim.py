@@ -148,6 +148,25 @@ def test_generate_episodes_rows_match_the_simulator_and_spline():
         assert float(sim.in_contact) == data["contact"][1, i + 1]
 
 
+def test_bang_bang_episodes_follow_the_unchanged_spline_episodes():
+    plain = generate_episodes(2, seed=5, episode_s=3.0, n_threads=1)
+    mixed = generate_episodes(2, seed=5, episode_s=3.0, n_threads=2, bang_bang_episodes=3)
+    for key in ("q", "dq", "tau", "backlash", "contact"):
+        assert mixed[key].shape == (5, 300), key
+        np.testing.assert_array_equal(mixed[key][:2], plain[key], err_msg=key)
+    bang = mixed["tau"][2:]
+    assert np.all(np.abs(bang) <= 1.0)
+    assert np.mean(np.abs(bang) == 1.0) > 0.5  # mostly saturated, like a swing-up plan
+    # piecewise constant: a level change at most every 3 samples (segments >= 0.03 s)
+    for row in bang:
+        changes = np.flatnonzero(np.diff(row) != 0)
+        assert len(changes) >= 2 and np.diff(changes).min() >= 3
+    # the plant really ran them: states differ from the spline episodes and move
+    assert np.all(np.ptp(mixed["q"][2:], axis=1) > 0.1)
+    with pytest.raises(ValueError, match="bang_bang_episodes"):
+        generate_episodes(1, seed=0, episode_s=0.1, bang_bang_episodes=-1)
+
+
 def test_timestep_1e5_matches_1e4():
     # RK4 is 4th order between contact events; the joint limit switching on inside a step
     # adds a first-order error per impact. Over 0.5 s with several impacts the two steps

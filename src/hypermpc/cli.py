@@ -46,7 +46,12 @@ def main() -> None:
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
 @click.option("--no-backlash", is_flag=True,
               help="Simulate the pendulum without backlash (sanity-check data).")
-def generate(system: str, out_dir: str, episodes: int, seed: int, no_backlash: bool) -> None:
+@click.option("--bang-bang-episodes", default=0, show_default=True,
+              type=click.IntRange(min=0),
+              help="This many more episodes with MPC-like bang-bang torques (not in the paper; "
+              "the first --episodes are unchanged).")
+def generate(system: str, out_dir: str, episodes: int, seed: int, no_backlash: bool,
+             bang_bang_episodes: int) -> None:
     """Simulate a dataset for SYSTEM (episodes.parquet + schema.json, the user-data format)."""
     import time
 
@@ -54,8 +59,10 @@ def generate(system: str, out_dir: str, episodes: int, seed: int, no_backlash: b
 
     sysdef = get_system(system)
     t0 = time.perf_counter()
-    path = sysdef.generate(out_dir, episodes, seed, backlash=not no_backlash)
-    click.echo(f"wrote {episodes} episodes to {path} in {time.perf_counter() - t0:.1f} s")
+    extra = {"bang_bang_episodes": bang_bang_episodes} if bang_bang_episodes else {}
+    path = sysdef.generate(out_dir, episodes, seed, backlash=not no_backlash, **extra)
+    click.echo(f"wrote {episodes + bang_bang_episodes} episodes to {path} in "
+               f"{time.perf_counter() - t0:.1f} s")
 
 
 @main.command()

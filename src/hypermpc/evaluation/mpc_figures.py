@@ -14,7 +14,8 @@ __all__ = ["plot_closed_loop", "plot_closed_loop_parameters"]
 
 def plot_closed_loop(path: Path, t: np.ndarray, trajectories: Mapping[str, Sequence[np.ndarray]],
                      channels: Sequence[tuple[int, str]], episode_labels: Sequence[str],
-                     target: Sequence[float | None] | None = None) -> Path:
+                     target: Sequence[float | None] | None = None,
+                     target_period: Sequence[float | None] | None = None) -> Path:
     """Closed-loop trajectories of several controllers from the same initial states.
 
     Args:
@@ -23,6 +24,8 @@ def plot_closed_loop(path: Path, t: np.ndarray, trajectories: Mapping[str, Seque
         channels: ``(column, label)`` of each plotted column (one subplot column each).
         episode_labels: one title per episode (rows).
         target: per channel, a horizontal reference line (or None).
+        target_period: per channel, repeat the reference line every this much within the
+            plotted range (e.g. 2π for an unwrapped angle), or None.
     """
     n_rows, n_cols = len(episode_labels), len(channels)
     fig, axes = plt.subplots(n_rows, n_cols, figsize=(5.2 * n_cols, 2.6 * n_rows),
@@ -35,7 +38,16 @@ def plot_closed_loop(path: Path, t: np.ndarray, trajectories: Mapping[str, Seque
                 ax.plot(t, runs[row][:, index], color=colors[k % len(colors)], lw=1.3,
                         label=name)
             if target is not None and target[col] is not None:
-                ax.axhline(target[col], color="black", ls=":", lw=1)
+                period = None if target_period is None else target_period[col]
+                lines = [target[col]]
+                if period:
+                    low, high = ax.get_ylim()
+                    k = np.arange(np.ceil((low - target[col]) / period),
+                                  np.floor((high - target[col]) / period) + 1)
+                    lines = target[col] + k * period
+                    ax.set_ylim(low, high)
+                for y in lines:
+                    ax.axhline(y, color="black", ls=":", lw=1)
             ax.set_ylabel(ylabel)
             if col == 0:
                 ax.set_title(label, fontsize=9, loc="left")

@@ -98,7 +98,7 @@ TINY = ExperimentPreset(
 
 def generate_pendulum_data(out_dir: str | Path, n_episodes: int = 360, seed: int = 0, *,
                            backlash: bool = True, episode_s: float = 10.0,
-                           n_threads: int | None = None) -> Path:
+                           n_threads: int | None = None, bang_bang_episodes: int = 0) -> Path:
     """Simulate episodes with the MuJoCo pendulum and save them in the user-data format.
 
     Args:
@@ -108,18 +108,24 @@ def generate_pendulum_data(out_dir: str | Path, n_episodes: int = 360, seed: int
         backlash: False gives the no-backlash variant (sanity check: ``const_l`` ~ 0 error).
         episode_s: episode length (s).
         n_threads: simulation threads (default: all cores).
+        bang_bang_episodes: this many more episodes with MPC-like bang-bang torques (ids
+            ``bang_bang_<k>``; not in the paper, see :func:`~hypermpc.systems.pendulum.sim.
+            generate_episodes`).
     """
     from hypermpc.systems.pendulum.sim import generate_episodes
 
     data = generate_episodes(n_episodes, seed, backlash_deg=15.0 if backlash else None,
-                             episode_s=episode_s, n_threads=n_threads)
+                             episode_s=episode_s, n_threads=n_threads,
+                             bang_bang_episodes=bang_bang_episodes)
+    ids = [f"episode_{k}" for k in range(n_episodes)]
+    ids += [f"bang_bang_{k}" for k in range(bang_bang_episodes)]
     episodes = [
-        Episode(id=f"episode_{k}", t=data["t"],
+        Episode(id=ids[k], t=data["t"],
                 states=np.stack([data["q"][k], data["dq"][k]], axis=-1),
                 controls=data["tau"][k][:, None],
                 extras={"backlash": data["backlash"][k], "dbacklash": data["dbacklash"][k],
                         "contact": data["contact"][k]})
-        for k in range(n_episodes)
+        for k in range(len(ids))
     ]
     schema = DatasetSchema(
         model="pendulum", sample_time=float(data["t"][1] - data["t"][0]),

@@ -189,7 +189,7 @@ def mpc_figures(fig_dir: Path, swing: dict, config, n_show: int = 3) -> list[Pat
         traj[n] = rows
     paths = [plot_closed_loop(fig_dir / "mpc_swingup.png", t, traj,
                               [(0, "q [rad]"), (2, "τ [N m]")], labels,
-                              target=[np.pi, None])]
+                              target=[np.pi, None], target_period=[2 * np.pi, None])]
     if "hyperpm" in swing:
         eps = swing["hyperpm"]["episodes"]
         k = next((i for i, e in enumerate(eps) if e.success), 0)
@@ -410,11 +410,9 @@ def _mpc_findings(mpc: dict) -> str:
                      + ", ".join(f"`{n}`" for n in better) + " swing up more often). This "
                      "matches our prediction results, where `hd_l` is far better than in "
                      "the paper and the ablation without planned controls is as good as "
-                     "HyperPM: on our simulator the planned controls add little. A plausible "
-                     "reason we have not tested: the MPC's bang-bang torque plans (switching "
-                     "every ≈ 0.1 s) are unlike the training data's smooth random B-spline "
-                     "torques (15 control points over 10 s), so a predictor that conditions "
-                     "on the plan is fed inputs outside its training distribution.")
+                     "HyperPM. Much of the reason, tested separately (notes below): the MPC's "
+                     "saturated bang-bang torque plans are unlike the training data's smooth "
+                     "random B-spline torques.")
     if "oracle" in mpc and mpc["oracle"]["success_rate"] <= 0.2:
         text += (" The oracle fails as in the paper: gr = 0 held over the whole horizon "
                  "tells the MPC it has no torque for 3.5 s whenever the gears are apart, "
@@ -437,13 +435,14 @@ _MPC_NOTES = (
     "QP step lets the states late in the horizon explode. The point HPIPM stops at is close "
     "to the QP's solution (relative KKT residual ≤ 1e-5, first torque within 1e-8 of the "
     "exact QP solution), but taking it as the next warm start wrecks the following steps "
-    "(HyperPM: 0 of 20 swing-ups when such steps were accepted, as acados' SQP_RTI does, "
-    "against 12 of 20 with the fallback), so the loop applies the shifted previous plan "
-    "instead and counts a failure. More QP iterations (200), HPIPM's other modes and "
-    "tolerances, Hessian regularisation, a |dτ| ≤ 100 bound and other QP solvers (PIQP, OSQP "
-    "report those QPs primal infeasible) did not remove them, and they happen with the true "
-    "dynamics too. The reference stopped the episode at the first failure. The fraction of "
-    "failed *steps* separates the controllers better than the fraction of episodes.\n"
+    "(HyperPM, HPIPM balance mode: 0 of 20 swing-ups when such steps were accepted, as "
+    "acados' SQP_RTI does, against 12 of 20 with the fallback), so the loop applies the "
+    "shifted previous plan instead and counts a failure. More QP iterations (200), HPIPM's "
+    "other modes and tolerances, Hessian regularisation, a |dτ| ≤ 100 bound and other QP "
+    "solvers (PIQP, OSQP report those QPs primal infeasible) did not remove them, and they "
+    "happen with the true dynamics too. The reference stopped the episode at the first "
+    "failure. The fraction of failed *steps* separates the controllers better than the "
+    "fraction of episodes.\n"
     "- **QP accuracy.** Until 2026-12-15 HPIPM ran in its `speed_abs` mode, which checks "
     "only the complementarity: on these QPs it reported success for steps whose stationarity "
     "residual was far from zero (regression test `test_default_qp_settings_solve_the_swing_"
@@ -454,6 +453,13 @@ _MPC_NOTES = (
     "quick runs swing up in 14–19 of 20 episodes (measured once, `hypermpc control "
     "pendulum --model RUN --out DIR --terminal-scale 350`): the paper's 0 % for the "
     "baselines is not a property of the models alone. We keep the paper's 10.\n"
+    "- **Training torques (beyond the paper).** The MPC's plans are bang-bang (±1 N m ≈ 98 % "
+    "of the first 3 s, switching every 0.04–0.15 s); the training torques are smooth "
+    "splines. With 120 episodes of random bang-bang torques appended to the same 360 "
+    "(`hypermpc generate pendulum --episodes 360 --bang-bang-episodes 120`, quick preset, "
+    "measured once on these 20 swing-up episodes): `hyperpm` 100 % (cost 25.2 ± 10.4), "
+    "`hyperpm_eac` 95 %, `hd_l` 80 %, `const_l` 25 % — HyperPM becomes the best controller, "
+    "as in the paper (README, docs/decisions.md).\n"
     "- **Oracle.** `const_l` trained on no-backlash data (generated here), gr = 0 while the "
     "simulator reports the gears apart, held over the horizon (reference §3.6).\n"
     "- **`res`** has no MPC column in the paper and is not run.")

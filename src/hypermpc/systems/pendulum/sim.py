@@ -333,10 +333,27 @@ def _simulate_episodes(episodes: np.ndarray, tau: np.ndarray, q0: np.ndarray,
                 obs = sim.step(float(tau[e, i]))
 
 
+def _bang_bang_torques(rng: np.random.Generator, n_episodes: int, n_samples: int,
+                       sample_time: float, u_max: float) -> np.ndarray:
+    """``[B, T]`` piecewise-constant torques: segments of U(0.03, 1) s at ±u_max (p = 0.8)
+    or at a level U(-u_max, u_max)."""
+    tau = np.empty((n_episodes, n_samples))
+    for e in range(n_episodes):
+        start = 0
+        while start < n_samples:
+            length = max(1, round(rng.uniform(0.03, 1.0) / sample_time))
+            saturated = rng.random() < 0.8
+            level = rng.choice([-u_max, u_max]) if saturated else rng.uniform(-u_max, u_max)
+            tau[e, start:start + length] = level
+            start += length
+    return tau
+
+
 def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 15.0,
                       episode_s: float = 10.0, sample_time: float = 0.01,
                       timestep: float = 1e-4, n_control_points: int = 15, u_max: float = 1.0,
-                      n_threads: int | None = None, **physics: float) -> dict[str, np.ndarray]:
+                      n_threads: int | None = None, bang_bang_episodes: int = 0,
+                      **physics: float) -> dict[str, np.ndarray]:
     """Simulate episodes under random B-spline torques (reference §3.2, SPEC §6).
 
     Per episode: ``n_control_points`` control points ~ U(-u_max, u_max) with the first and
@@ -346,6 +363,12 @@ def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 1
     All random numbers are drawn up front from ``np.random.default_rng(seed)`` (control
     points ``[E, n]``, then ``q0 [E]``, then ``dq0 [E]``), so the result does not depend on
     ``n_threads``.
+
+    ``bang_bang_episodes`` ``B`` more episodes follow (not in the paper): piecewise-constant
+    torques like a swing-up MPC's saturated plans — segments of U(0.03, 1) s, each at ±u_max
+    (probability 0.8) or U(-u_max, u_max) — with initial states drawn as above. Their random
+    numbers are drawn after all of the spline episodes', so the first ``E`` episodes are the
+    same with and without them.
 
     Args:
         n_episodes: number of episodes ``E`` (>= 1).
@@ -357,10 +380,11 @@ def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 1
         n_control_points: control points of the torque spline.
         u_max: torque limit, N m.
         n_threads: worker threads; default ``os.cpu_count()``.
+        bang_bang_episodes: episodes ``B`` with bang-bang torques after the spline ones.
         **physics: further keyword arguments of :func:`build_pendulum_xml`.
 
     Returns:
-        ``t [T]`` = ``arange(T) * sample_time`` (s), and float64 ``[E, T]`` arrays ``q``
+        ``t [T]`` = ``arange(T) * sample_time`` (s), and float64 ``[E + B, T]`` arrays ``q``
         (rad, unwrapped absolute link angle, 0 down), ``dq`` (rad/s), ``tau`` (N m, applied
         during ``[t_i, t_{i+1})``), ``backlash`` (rad), ``dbacklash`` (rad/s) and
         ``contact`` (1.0 when the gears touch). Row ``i`` is the state at ``t_i``.
@@ -369,6 +393,9 @@ def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 1
         raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
     _check_positive("episode_s", episode_s)
     _check_positive("u_max", u_max)
+    if int(bang_bang_episodes) != bang_bang_episodes or bang_bang_episodes < 0:
+        raise ValueError(f"bang_bang_episodes must be an integer >= 0, got "
+                         f"{bang_bang_episodes!r}")
     if int(n_control_points) != n_control_points or n_control_points < 2:
         raise ValueError(f"n_control_points must be an integer >= 2, got {n_control_points!r}")
     n_samples = round(episode_s / sample_time)
@@ -380,15 +407,22 @@ def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 1
     n_threads = (os.cpu_count() or 1) if n_threads is None else n_threads
     if int(n_threads) != n_threads or n_threads < 1:
         raise ValueError(f"n_threads must be an integer >= 1, got {n_threads!r}")
-    n_episodes, n_threads = int(n_episodes), min(int(n_threads), int(n_episodes))
+    n_spline = int(n_episodes)
+    n_episodes = n_spline + int(bang_bang_episodes)
+    n_threads = min(int(n_threads), n_episodes)
 
     rng = np.random.default_rng(seed)
-    control_points = rng.uniform(-u_max, u_max, size=(n_episodes, int(n_control_points)))
+    control_points = rng.uniform(-u_max, u_max, size=(n_spline, int(n_control_points)))
     control_points[:, 0] = control_points[:, -1] = 0.0  # the torque starts and ends at 0
-    q0 = rng.uniform(-math.pi, math.pi, size=n_episodes)
-    dq0 = rng.uniform(-DQ0_MAX, DQ0_MAX, size=n_episodes)
+    q0 = rng.uniform(-math.pi, math.pi, size=n_spline)
+    dq0 = rng.uniform(-DQ0_MAX, DQ0_MAX, size=n_spline)
     spline = bspline.evaluate(control_points.T, np.linspace(0.0, 1.0, n_samples))  # [T, E]
     tau = np.clip(2.0 * spline.T, -u_max, u_max)
+    if bang_bang_episodes:
+        bang = _bang_bang_torques(rng, int(bang_bang_episodes), n_samples, sample_time, u_max)
+        tau = np.vstack([tau, bang])
+        q0 = np.concatenate([q0, rng.uniform(-math.pi, math.pi, size=len(bang))])
+        dq0 = np.concatenate([dq0, rng.uniform(-DQ0_MAX, DQ0_MAX, size=len(bang))])
 
     out = {k: np.empty((n_episodes, n_samples))
            for k in ("q", "dq", "backlash", "dbacklash", "contact")}
