@@ -205,7 +205,7 @@ def control(system, run_dir, out_dir, episodes, seed, nodes, seconds, oracle, no
     from dataclasses import asdict, replace
 
     from hypermpc._io import atomic_write_json
-    from hypermpc.systems.pendulum.control import QUICK_SWINGUP, run_controller
+    from hypermpc.systems.pendulum.control import QUICK_SWINGUP, episode_record, run_controller
     from hypermpc.systems.pendulum.reproduce import mpc_figures
     from hypermpc.training.checkpoint import CheckpointError, read_config
 
@@ -224,9 +224,7 @@ def control(system, run_dir, out_dir, episodes, seed, nodes, seconds, oracle, no
         _fail(str(exc))
     out = Path(out_dir)
     figures = mpc_figures(out / "figures", {name: result}, config)
-    episodes_out = [{"x0": e.x0.tolist(), "cost": e.cost, "success": bool(e.success),
-                     "final_cost": e.final_cost, "failed_steps": e.failed_steps}
-                    for e in result["episodes"]]
+    episodes_out = [episode_record(e) for e in result["episodes"]]
     atomic_write_json(out / "control.json", {
         "system": system, "controller": name, "run_dir": str(run_dir),
         "mpc": {name: result["summary"]}, "settings": asdict(config),

@@ -55,8 +55,7 @@ class PredictorParameters:
         self.horizon = horizon
         times = (np.arange(n_nodes) + 0.5) * dt
         self._fn = parameter_trajectory_fn(predictor, times, (horizon - 1) * sample_time)
-        dtype = np.asarray(predictor.theta_const).dtype
-        self._dtype = dtype
+        self._dtype = np.asarray(predictor.theta_const).dtype
 
     def __call__(self, history_states, history_controls, planned) -> np.ndarray:
         theta = self._fn(np.asarray(history_states, self._dtype),

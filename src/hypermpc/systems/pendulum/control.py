@@ -27,6 +27,7 @@ solve failed (the loop then applies the shifted previous plan and continues).
 from __future__ import annotations
 
 import concurrent.futures
+import functools
 import multiprocessing
 import time
 from dataclasses import asdict, dataclass, field
@@ -40,6 +41,7 @@ from hypermpc.mpc import OCP, build_solver
 from hypermpc.mpc.controller import HyperMPC, PredictorParameters
 
 __all__ = ["SwingUpConfig", "swingup_ocp", "initial_states", "stage_costs", "run_episode",
+           "episode_record",
            "make_controller", "run_controller", "run_swingup", "summarise", "OracleParameters",
            "CONTROLLERS", "QUICK_SWINGUP", "PAPER_SWINGUP", "TINY_SWINGUP", "SWINGUP_PRESETS",
            "ORACLE_EPISODES"]
@@ -132,10 +134,15 @@ def swingup_ocp(config: SwingUpConfig) -> OCP:
                u_lower=-config.dtau_max, u_upper=config.dtau_max, stage_parameters=True)
 
 
+@functools.lru_cache(maxsize=8)
+def _stage_cost_function(config: SwingUpConfig) -> ca.Function:
+    xs, us = ca.SX.sym("x", 3), ca.SX.sym("u", 1)
+    return ca.Function("ell", [xs, us], [_stage_cost(config, xs, us, ca.DM(X_REF))])
+
+
 def stage_costs(x: np.ndarray, u: np.ndarray, config: SwingUpConfig) -> np.ndarray:
     """``ℓ(x_t, u_t)`` for ``x [T, 3]``, ``u [T]`` (wrapped angle error, no dt weight)."""
-    xs, us = ca.SX.sym("x", 3), ca.SX.sym("u", 1)
-    ell = ca.Function("ell", [xs, us], [_stage_cost(config, xs, us, ca.DM(X_REF))])
+    ell = _stage_cost_function(config)
     x = np.asarray(x, dtype=float).reshape(-1, 3)
     u = np.asarray(u, dtype=float).reshape(1, -1)
     return np.asarray(ell.map(x.shape[0])(x.T, u)).ravel()
@@ -304,6 +311,13 @@ def run_controller(name: str, run_dir: str | Path, config: SwingUpConfig,
     summary["solver_builds"] = controller.solver.n_builds
     return {"summary": summary, "episodes": episodes,
             "theta_const": np.asarray(controller.parameters.theta_const)}
+
+
+def episode_record(episode: EpisodeResult) -> dict:
+    """One episode's outcome as written to results.json / control.json."""
+    return {"x0": episode.x0.tolist(), "cost": episode.cost, "success": bool(episode.success),
+            "final_cost": episode.final_cost, "final_state": episode.states[-1].tolist(),
+            "failed_steps": episode.failed_steps}
 
 
 def summarise(episodes: list[EpisodeResult]) -> dict:

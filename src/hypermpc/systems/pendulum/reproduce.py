@@ -19,6 +19,7 @@ from hypermpc.systems.pendulum.control import (
     CONTROLLERS,
     ORACLE_EPISODES,
     SWINGUP_PRESETS,
+    episode_record,
     run_swingup,
 )
 from hypermpc.systems.pendulum.experiment import PAPER_TABLE1, PENDULUM_SYSTEM
@@ -128,11 +129,8 @@ def reproduce_pendulum(out_dir: str | Path, preset_name: str = "quick", *,
     if swing is not None:
         payload["mpc"] = {n: r["summary"] for n, r in swing.items()}
         payload["mpc_settings"] = asdict(SWINGUP_PRESETS[preset.name])
-        payload["mpc_episodes"] = {
-            n: [{"x0": e.x0.tolist(), "cost": e.cost, "success": bool(e.success),
-                 "final_cost": e.final_cost, "final_state": e.states[-1].tolist(),
-                 "failed_steps": e.failed_steps} for e in r["episodes"]]
-            for n, r in swing.items()}
+        payload["mpc_episodes"] = {n: [episode_record(e) for e in r["episodes"]]
+                                   for n, r in swing.items()}
     payload["paired"] = paired_against(ordered)
     payload["validation_error"] = {n: outcomes[n]["best_val_error"] for n in ordered}
     if "hyperpm" in ordered:
@@ -179,14 +177,8 @@ def mpc_figures(fig_dir: Path, swing: dict, config, n_show: int = 3) -> list[Pat
     t = np.arange(first[0].states.shape[0]) * config.dt
     labels = [f"episode {k} (q0 = {ep.x0[0]:.2f} rad, dq0 = {ep.x0[1]:.2f} rad/s)"
               for k, ep in enumerate(first)]
-    # the angle modulo 2π around the target, so that swings over the top read as arrivals
-    traj = {}
-    for n in names:
-        rows = []
-        for ep in episodes[n]:
-            q = np.unwrap(ep.states[:, 0])
-            rows.append(np.column_stack([q, ep.states[:, 1], ep.states[:, 2]]))
-        traj[n] = rows
+    # q is the simulator's unwrapped angle; the target lines repeat every 2π
+    traj = {n: [ep.states for ep in episodes[n]] for n in names}
     paths = [plot_closed_loop(fig_dir / "mpc_swingup.png", t, traj,
                               [(0, "q [rad]"), (2, "τ [N m]")], labels,
                               target=[np.pi, None], target_period=[2 * np.pi, None])]
