@@ -8,10 +8,11 @@ give the next x0, and the shifted plan is the next warm start. The step time is 
 time of one ``MPCSolver.solve`` call (input checks, linearisation, QP, unpacking), median
 and 95th percentile over ``repeats`` steps after a short warm-up.
 
-Configurations at N = 80 and at the swing-up experiment's N = 350: (a) a constant-parameter
-OCP (one θ for the horizon), (b) stage-wise θ, a new random ±20 % trajectory every step
-(what HyperPM feeds), (c) IPOPT on (b) at N = 80; (d) HyperPM + MPC, the whole Algorithm-1
-step on the swing-up OCP (inference, solve, total).
+Configurations at N = 80 and at the swing-up experiment's N = 350, all with the experiment's
+soft torque bound: (a) a constant-parameter OCP (one θ for the horizon), (b) stage-wise θ, a
+new random ±20 % trajectory every step (what HyperPM feeds), (c) IPOPT on (b) at N = 80,
+(b') (b) with the paper's hard torque bound at N = 80; (d) HyperPM + MPC, the whole
+Algorithm-1 step on the swing-up OCP (inference, solve, total).
 ``--candidates`` also times the solver candidates that were compared for ``method="rti"``
 (FATROP then prints its banner once; the JSON is still the last line).
 
@@ -88,13 +89,23 @@ def hyperpm_loop(n_nodes: int, repeats: int, seed: int = 0) -> dict:
     return out
 
 
-def pendulum_ocp(n_nodes: int, stage_parameters: bool = True) -> OCP:
-    """The paper's pendulum OCP with ``n_nodes`` intervals of 0.01 s."""
+def pendulum_ocp(n_nodes: int, stage_parameters: bool = True, soft: bool = True) -> OCP:
+    """The paper's pendulum OCP with ``n_nodes`` intervals of 0.01 s.
+
+    ``soft``: the swing-up experiment's soft torque bound from node 2 on (its default
+    weights, :class:`~hypermpc.systems.pendulum.control.SwingUpConfig`); False: the paper's
+    hard bound at every node.
+    """
+    from hypermpc.systems.pendulum.control import SwingUpConfig
+
+    l1, l2 = SwingUpConfig().soft_torque
+    options = {"soft_states": (2,), "soft_l1": l1, "soft_l2": l2, "soft_from_node": 2} \
+        if soft else {}
     return OCP(PENDULUM_MPC, n_nodes, 0.01,
                stage_cost=lambda x, u, r: ca.bilin(Q, x - r, x - r) + R * ca.sumsqr(u),
                terminal_cost=lambda x, r: 10.0 * ca.bilin(Q, x - r, x - r),
                x_lower=[-np.inf, -np.inf, -1.0], x_upper=[np.inf, np.inf, 1.0],
-               stage_parameters=stage_parameters)
+               stage_parameters=stage_parameters, **options)
 
 
 class _NlpCandidate:
@@ -163,8 +174,11 @@ def closed_loops(solvers: dict, repeats: int, seed: int = 0) -> dict:
 
 
 def candidates(repeats: int, n_nodes: int = 80) -> dict:
-    """Median step time (ms) of the real-time candidates on the constant-θ closed loop."""
-    ocp = pendulum_ocp(n_nodes, stage_parameters=False)
+    """Median step time (ms) of the real-time candidates on the constant-θ closed loop.
+
+    On the hard-bound OCP: the NLP candidates take the plain gaps as their constraints.
+    """
+    ocp = pendulum_ocp(n_nodes, stage_parameters=False, soft=False)
     solvers = {f"gn_rti_{qp}": (build_solver(ocp, "rti", qp_solver=qp), False)
                for qp in ("hpipm", "piqp", "osqp", "qrqp")}
     tr, nx, n = ocp.transcription, ocp.nx, ocp.n_nodes
@@ -204,6 +218,7 @@ def run(repeats: int = 200, with_candidates: bool = False) -> dict:
         "stagewise": (stagewise_80, True),
         "const": (build_solver(pendulum_ocp(80, stage_parameters=False), "rti"), False),
         "same_theta": (build_solver(pendulum_ocp(80), "rti"), False),
+        "hard_bound": (build_solver(pendulum_ocp(80, soft=False), "rti"), True),
         "ipopt": (build_solver(pendulum_ocp(80), "ipopt"), True)}, repeats)
     n_exp = closed_loops({
         "stagewise": (build_solver(pendulum_ocp(N_EXPERIMENT), "rti"), True),
@@ -217,6 +232,9 @@ def run(repeats: int = 200, with_candidates: bool = False) -> dict:
                         f"mpc_failures_n{n}": stats["stagewise"]["failures"]
                         + stats["const"]["failures"]})
     results["mpc_step_ms_n80_same_theta_stagewise_ocp"] = n80["same_theta"]["median"]
+    results["mpc_step_ms_n80_hard_bound"] = n80["hard_bound"]["median"]
+    results["soft_over_hard_bound_ratio"] = (results["mpc_step_ms_n80"]
+                                             / results["mpc_step_ms_n80_hard_bound"])
     results["ipopt_step_ms_n80"] = n80["ipopt"]["median"]
     results["ipopt_step_ms_n80_p95"] = n80["ipopt"]["p95"]
     results["ipopt_failures_n80"] = n80["ipopt"]["failures"]

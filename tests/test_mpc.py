@@ -210,15 +210,21 @@ def test_plan_shift_repeats_the_last_node():
 
 def test_kkt_residual_of_a_one_dimensional_qp():
     # min ½x² − 2x s.t. 0 ≤ x ≤ 1: x* = 1 on the upper bound with λ_x = 1 (x + g + λ = 0).
-    data = dict(h=ca.DM([[1.0]]), g=[-2.0], a=ca.DM.zeros(0, 1), b=ca.DM.zeros(0, 1),
-                lbx=[0.0], ubx=[1.0])
+    data = dict(h=ca.DM([[1.0]]), g=[-2.0], a=ca.DM.zeros(0, 1), lba=ca.DM.zeros(0, 1),
+                uba=ca.DM.zeros(0, 1), lbx=[0.0], ubx=[1.0])
     assert _kkt_residual(**data, x=[1.0], lam_a=ca.DM.zeros(0, 1), lam_x=[1.0]) < 1e-15
     # a wrong multiplier breaks stationarity: |1 − 2 + 0| / max(1, |g|) = 0.5
     assert _kkt_residual(**data, x=[1.0], lam_a=ca.DM.zeros(0, 1), lam_x=[0.0]) == 0.5
     # interior point with a bound multiplier: stationarity holds, complementarity does not
     assert _kkt_residual(**data, x=[0.5], lam_a=ca.DM.zeros(0, 1), lam_x=[1.5]) == 0.75
-    # bound violation over max(1, |b|)
+    # bound violation over max(1, |finite bounds|)
     assert _kkt_residual(**data, x=[1.25], lam_a=ca.DM.zeros(0, 1), lam_x=[0.75]) == 0.25
+    # the same problem with the bound as a general constraint 0 ≤ x ≤ 1 (a = [1])
+    general = dict(h=ca.DM([[1.0]]), g=[-2.0], a=ca.DM([[1.0]]), lba=[0.0], uba=[1.0],
+                   lbx=[-np.inf], ubx=[np.inf])
+    assert _kkt_residual(**general, x=[1.0], lam_a=[1.0], lam_x=[0.0]) < 1e-15
+    assert _kkt_residual(**general, x=[0.5], lam_a=[1.5], lam_x=[0.0]) == 0.75
+    assert _kkt_residual(**general, x=[1.25], lam_a=[0.75], lam_x=[0.0]) == 0.25
 
 
 def _swing_qps(qp_options=None, steps=40):
@@ -235,10 +241,10 @@ def _swing_qps(qp_options=None, steps=40):
     for _ in range(steps):
         w = solver._pack(solver.last_plan.shifted() if solver.last_plan else solver.cold_start(x))
         z = np.concatenate([w, x, solver._theta_vector(theta), solver._x_ref_vector(X_REF_UP)])
-        h, g, a, b, lower, upper, _ = backend.linearise(z)
+        h, g, a, lba, uba, lower, upper, _ = backend.linearise(z)
         plan, status = solver.solve(x, theta, X_REF_UP)
-        sol = backend.qp(h=h, g=g, a=a, lba=b, uba=b, lbx=lower, ubx=upper)
-        residuals.append(_kkt_residual(h, g, a, b, lower, upper, sol["x"], sol["lam_a"],
+        sol = backend.qp(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lower, ubx=upper)
+        residuals.append(_kkt_residual(h, g, a, lba, uba, lower, upper, sol["x"], sol["lam_a"],
                                        sol["lam_x"], backend.inf))
         x = plan.x[1]
     return np.array(residuals)
@@ -256,13 +262,84 @@ def test_unconverged_qp_step_is_a_failure_unless_accepted():
     ocp = _pendulum_ocp()
     x0, theta = np.array([0.2, 0.5, 0.0]), PENDULUM_MPC.nominal
     two_iterations = {"inf": 1e6, "hpipm": {"mode": "balance", "iter_max": 2}}
-    _, status = build_solver(ocp, "rti", qp_options=two_iterations).solve(x0, theta, X_REF_UP)
+    _, status = build_solver(ocp, "rti", qp_options=two_iterations, qp_retry=False).solve(
+        x0, theta, X_REF_UP)
     assert not status.success and "KKT residual" in status.message, status
-    assert status.inexact_qp == 0
+    assert status.inexact_qp == 0 and status.qp_retries == 0
     residual = float(status.message.split("KKT residual ")[1].rstrip(")"))
-    loose = build_solver(ocp, "rti", qp_options=two_iterations, qp_accept_tol=2 * residual)
+    loose = build_solver(ocp, "rti", qp_options=two_iterations, qp_accept_tol=2 * residual,
+                         qp_retry=False)
     plan, status = loose.solve(x0, theta, X_REF_UP)
     assert status.success and status.inexact_qp == 1, status
     assert np.isfinite(plan.x).all()
+    # the default retry (robust mode, 100 iterations) solves the QP the first attempt left
+    retried, status = build_solver(ocp, "rti", qp_options=two_iterations).solve(
+        x0, theta, X_REF_UP)
+    assert status.success and status.qp_retries == 1 and status.inexact_qp == 0, status
+    exact, _ = build_solver(ocp, "rti").solve(x0, theta, X_REF_UP)
+    assert_close(retried.x, exact.x, atol=1e-6, rtol=0)
+    # a retry that cannot converge either leaves the call failed
+    hopeless = {"hpipm": {"iter_max": 1}}
+    _, status = build_solver(ocp, "rti", qp_options=two_iterations, qp_retry=hopeless).solve(
+        x0, theta, X_REF_UP)
+    assert not status.success and status.qp_retries == 1 and "retry" in status.message, status
     with pytest.raises(ValueError, match="qp_accept_tol"):
         build_solver(ocp, "rti", qp_accept_tol=-1.0)
+    with pytest.raises(TypeError, match="qp_retry"):
+        build_solver(ocp, "rti", qp_retry="robust")
+
+
+def _speed_limited(n_nodes=10, **soft):
+    # |v| <= 1 with |F| <= 1 and m = 2: v drops at most 0.05 per interval of 0.1 s.
+    return _lq_ocp(n_nodes, u_lower=[-1.0], u_upper=[1.0], x_lower=[-10.0, -1.0],
+                   x_upper=[10.0, 1.0], **soft)
+
+
+@pytest.mark.parametrize("method", ["sqp", "ipopt"])
+def test_soft_state_bound_makes_an_infeasible_start_solvable(method):
+    # From v0 = 1.3 the hard speed bound cannot hold at nodes 1 … 5; node 10 can reach 0.8.
+    x0, theta, ref = [0.0, 1.3], [2.0], [1.0, 0.0]
+    _, status = build_solver(_speed_limited(), method).solve(x0, theta, ref)
+    assert not status.success, status
+    soft = _speed_limited(soft_states=(1,), soft_l1=10.0, soft_l2=10.0)
+    plan, status = build_solver(soft, method).solve(x0, theta, ref)
+    assert status.success, status
+    assert plan.u.shape == (10, 1)  # the slacks stay inside the solver
+    assert_close(plan.u[:5], -1.0, atol=1e-6, rtol=0, what="full braking while violated")
+    assert_close(plan.x[1:6, 1], 1.3 - 0.05 * np.arange(1, 6), atol=1e-6, rtol=0)
+    assert plan.x[-1, 1] <= 1.0 + 1e-8  # the terminal node keeps the hard bound
+    reference, _ = build_solver(soft, "ipopt", ipopt_options={"tol": 1e-10}).solve(
+        x0, theta, ref)
+    assert_close(plan.x, reference.x, atol=1e-5, rtol=0)
+    # soft_from_node = 3: nodes 1 and 2 stay hard, so the start is infeasible again
+    late = _speed_limited(soft_states=(1,), soft_l1=10.0, soft_l2=10.0, soft_from_node=3)
+    _, status = build_solver(late, method).solve(x0, theta, ref)
+    assert not status.success, status
+
+
+def test_soft_state_bound_is_exact_when_the_hard_problem_is_feasible():
+    x0, theta, ref = [0.0, 0.5], [2.0], [3.0, 0.0]  # the speed bound becomes active
+    hard, status = build_solver(_speed_limited(20), "sqp").solve(x0, theta, ref)
+    assert status.success and np.abs(hard.x[:, 1]).max() > 1.0 - 1e-6, status
+    soft = _speed_limited(20, soft_states=(1,), soft_l1=100.0, soft_l2=1.0)
+    plan, status = build_solver(soft, "sqp").solve(x0, theta, ref)
+    assert status.success, status
+    assert_close(plan.x, hard.x, atol=1e-6, rtol=0)
+    assert_close(plan.u, hard.u, atol=1e-6, rtol=0)
+    # a too small linear weight trades a violation for cost: the bound is exceeded
+    cheap = _speed_limited(20, soft_states=(1,), soft_l1=0.0, soft_l2=1e-2)
+    plan, _ = build_solver(cheap, "sqp").solve(x0, theta, ref)
+    assert plan.x[1:-1, 1].max() > 1.0 + 1e-3
+
+
+def test_soft_state_bound_options_are_checked():
+    with pytest.raises(ValueError, match="soft_states"):
+        _lq_ocp(5, soft_states=(1,))  # no bound on v to soften
+    with pytest.raises(ValueError, match="soft_states"):
+        _speed_limited(soft_states=(1, 1))
+    with pytest.raises(ValueError, match="soft_states"):
+        _speed_limited(soft_states=(2,))
+    with pytest.raises(ValueError, match="soft_l2"):
+        _speed_limited(soft_states=(1,), soft_l2=0.0)
+    with pytest.raises(ValueError, match="soft_from_node"):
+        _speed_limited(soft_states=(1,), soft_from_node=0)

@@ -112,3 +112,18 @@ def test_stage_cost_wraps_the_angle_and_initial_states_are_seeded():
     a, b = initial_states(cfg), initial_states(cfg)
     assert_close(a, b, rtol=0)
     assert np.all(np.abs(a[:, 0]) <= np.pi / 2) and np.all(np.abs(a[:, 1]) <= 0.5)
+
+
+def test_swing_up_torque_bound_is_soft_between_node_two_and_the_last_node():
+    from dataclasses import replace
+
+    config = replace(TINY_SWINGUP, n_nodes=6)
+    tr = swingup_ocp(config).transcription
+    stride = 3 + 1 + 1  # x, u = dτ/dt, one slack per node
+    tau_upper = [tr.w_upper[k * stride + 2] for k in range(1, 6)] + [tr.w_upper[-1]]
+    assert tau_upper == [1.0, np.inf, np.inf, np.inf, np.inf, 1.0]  # nodes 1 … 6
+    slack_upper = [tr.w_upper[k * stride + 4] for k in range(6)]
+    assert slack_upper == [0.0, 0.0, np.inf, np.inf, np.inf, np.inf]
+    assert tr.ng == (0, 0, 2, 2, 2, 2, 0)
+    hard = swingup_ocp(replace(config, soft_torque=None))
+    assert hard.n_soft == 0 and hard.transcription.w_upper[3 * 4 + 2] == 1.0  # node 3

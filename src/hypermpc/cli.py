@@ -199,8 +199,14 @@ def reproduce(system, preset, out_dir, data_path, seed, reuse_runs, workers):
 @click.option("--terminal-scale", type=click.FloatRange(min=0), default=10.0,
               show_default=True,
               help="Terminal weight = this × Q (the paper: 10; the reference code: 350).")
+@click.option("--hard-torque-bound", is_flag=True,
+              help="Hard |τ| ≤ 1 at every node (the paper's formulation) instead of the "
+                   "default soft bound from node 2 on.")
+@click.option("--qp-accept-tol", type=click.FloatRange(min=0), default=1e-6, show_default=True,
+              help="Take a QP step HPIPM did not declare converged when its relative KKT "
+                   "residual is at most this (0: count every such step as a failure).")
 def control(system, run_dir, out_dir, episodes, seed, nodes, seconds, oracle, no_backlash,
-            method, terminal_scale):
+            method, terminal_scale, hard_torque_bound, qp_accept_tol):
     """Swing-up with HyperMPC: a trained predictor feeds stage-wise parameters to the MPC."""
     from dataclasses import asdict, replace
 
@@ -216,7 +222,9 @@ def control(system, run_dir, out_dir, episodes, seed, nodes, seconds, oracle, no
     name = "oracle" if oracle else run_config["predictor"]["name"]
     config = replace(QUICK_SWINGUP, n_episodes=episodes, seed=seed, n_nodes=nodes,
                      episode_s=seconds, backlash_deg=None if no_backlash else 15.0,
-                     method=method, terminal_scale=terminal_scale)
+                     method=method, terminal_scale=terminal_scale,
+                     qp_accept_tol=qp_accept_tol,
+                     **({"soft_torque": None} if hard_torque_bound else {}))
     try:
         result = run_controller(name, run_dir, config,
                                 log=lambda m: click.echo(m, err=True))

@@ -20,6 +20,18 @@ Objective: ``Σ_{k<N} ℓ(x_k, u_k, x_ref_k) + ℓ_N(x_N, x_ref_N)``, with no ``
 ``x0``; the state box applies at nodes ``1 … N`` (as in acados, so that a measured state
 slightly outside the box does not make the problem infeasible), the control box at every
 interval.
+
+Soft state bounds (``soft_states``): the box of those states becomes ``lb − s_k ≤ x_k ≤ ub
++ s_k`` with a slack ``s_k ≥ 0`` per soft state and node, penalised by ``soft_l1·s_k +
+soft_l2·s_k²`` in the objective (acados' ``idxsbx``, ``zl/zu``, ``Zl/Zu``). The L1 term makes
+the penalty exact: when a solution within the box exists and ``soft_l1`` exceeds the bound's
+multiplier, the slacks are zero and the solution is that of the hard problem; otherwise the
+box is violated as little as the weights make worth it, instead of the QP having no (or only
+an exploding) solution. The slacks are extra controls of their stage and the softened rows
+are general constraints of that stage (``[gap_0, con_0, gap_1, con_1, …]``, the order HPIPM
+takes), at nodes ``soft_from_node … N − 1``; the earlier nodes and the terminal node keep the
+hard box (CasADi's HPIPM interface has no controls at the last stage to carry its slack).
+Plans and warm starts never contain the slacks; the solvers set them from the states.
 """
 
 from __future__ import annotations
@@ -89,6 +101,12 @@ class OCP:
         u_lower, u_upper: control box ``[nu]`` (±inf or None for none), every interval.
         stage_parameters: True: one parameter vector θ_k per interval (HyperMPC, θ given
             as ``[N, P]``); False: one θ ``[P]`` for the whole horizon.
+        soft_states: indices of the states whose box is soft (see the module docstring);
+            empty: every bound is hard.
+        soft_l1, soft_l2: weights of the linear and quadratic slack penalty (``soft_l2 > 0``:
+            the QP's Riccati recursion needs a positive definite Hessian in the slacks).
+        soft_from_node: first node with a soft box (nodes ``1 … soft_from_node − 1`` keep the
+            hard box, e.g. 2 keeps the state the first control reaches within bounds).
     """
 
     model: DynamicsModel
@@ -101,6 +119,10 @@ class OCP:
     u_lower: Any = None
     u_upper: Any = None
     stage_parameters: bool = True
+    soft_states: tuple[int, ...] = ()
+    soft_l1: float = 1e3
+    soft_l2: float = 1e3
+    soft_from_node: int = 1
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, DynamicsModel):
@@ -128,11 +150,45 @@ class OCP:
         if not callable(self.stage_cost) or not callable(self.terminal_cost):
             raise TypeError("OCP.stage_cost and OCP.terminal_cost must be callables on CasADi "
                             "SX columns, e.g. lambda x, u, r: ca.sumsqr(x - r) + ca.sumsqr(u)")
+        self._check_soft()
         x, u, r = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("x_ref", nx)
         _check_scalar_cost(self.stage_cost, (x, u, r), "stage_cost")
         _check_scalar_cost(self.terminal_cost, (x, r), "terminal_cost")
 
+    def _check_soft(self) -> None:
+        nx, names = self.model.nx, self.model.state_names
+        try:
+            soft = tuple(int(i) for i in self.soft_states)
+        except (TypeError, ValueError):
+            raise ValueError(f"OCP.soft_states must be state indices (0 … {nx - 1} of "
+                             f"{list(names)}), got {self.soft_states!r}") from None
+        if len(set(soft)) != len(soft) or any(not 0 <= i < nx for i in soft):
+            raise ValueError(f"OCP.soft_states must be distinct state indices 0 … {nx - 1} of "
+                             f"{list(names)}, got {self.soft_states!r}")
+        for i in soft:
+            if not (np.isfinite(self.x_lower[i]) or np.isfinite(self.x_upper[i])):
+                raise ValueError(f"OCP.soft_states: state {i} ({names[i]!r}) has no bound to "
+                                 "soften; give it x_lower/x_upper or drop it from soft_states")
+        object.__setattr__(self, "soft_states", soft)
+        for name in ("soft_l1", "soft_l2"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"OCP.{name} must be a finite weight >= 0, got {value!r}")
+        if soft and not self.soft_l2 > 0:
+            raise ValueError("OCP.soft_l2 must be > 0 with soft_states: the Riccati recursion "
+                             "of the QP needs a positive definite Hessian in the slacks")
+        if isinstance(self.soft_from_node, bool) or not isinstance(self.soft_from_node,
+                                                                   int | np.integer) \
+                or not 1 <= self.soft_from_node:
+            raise ValueError(f"OCP.soft_from_node must be an integer >= 1, got "
+                             f"{self.soft_from_node!r}")
+
     # --- sizes ---------------------------------------------------------------------------
+    @property
+    def n_soft(self) -> int:
+        """Number of soft states (slacks per node)."""
+        return len(self.soft_states)
+
     @property
     def nx(self) -> int:
         return self.model.nx
@@ -214,13 +270,21 @@ class OCP:
 
 @dataclass(frozen=True, eq=False)
 class _Transcription:
-    """Decision vector ``w = [x_0, u_0, x_1, u_1, …, x_N]`` (the stage-wise order HPIPM needs).
+    """Decision vector ``w = [x_0, v_0, x_1, v_1, …, x_N]`` (the stage-wise order HPIPM needs).
+
+    ``v_k = [u_k, s_k]``: the controls and the slacks of the soft states (no slacks without
+    ``soft_states``).
 
     Attributes:
         w: decision variables, SX ``[n_w]``.
         theta: parameters, SX ``[P · rows]`` (row-major ``[rows, P]`` flattened).
         x_ref: references, SX ``[(N + 1) · nx]`` (row-major ``[N + 1, nx]`` flattened).
         gaps: shooting gaps ``F(x_k, u_k, θ_k) − x_{k+1}``, SX ``[N · nx]``.
+        constraints: ``[gap_0, con_0, gap_1, con_1, …]``: the gaps with the soft-bound rows
+            ``x_k + s_k``, ``x_k − s_k`` of each stage after its gap (equal to ``gaps``
+            without soft states).
+        g_lower, g_upper: bounds of ``constraints`` (0 on the gaps).
+        ng: soft-bound rows per stage ``[N + 1]`` (HPIPM's general constraints).
         objective: scalar SX.
         w_lower, w_upper: box on ``w`` without the initial-state constraint, ``[n_w]``.
     """
@@ -229,32 +293,62 @@ class _Transcription:
     theta: ca.SX
     x_ref: ca.SX
     gaps: ca.SX
+    constraints: ca.SX
+    g_lower: np.ndarray
+    g_upper: np.ndarray
+    ng: tuple[int, ...]
     objective: ca.SX
     w_lower: np.ndarray
     w_upper: np.ndarray
 
     @staticmethod
     def build(ocp: OCP) -> _Transcription:
-        n, nx, nu, p = ocp.n_nodes, ocp.nx, ocp.nu, ocp.n_params
+        n, nx, nu, p, ns = ocp.n_nodes, ocp.nx, ocp.nu, ocp.n_params, ocp.n_soft
+        soft = list(ocp.soft_states)
         xs = [ca.SX.sym(f"x_{k}", nx) for k in range(n + 1)]
         us = [ca.SX.sym(f"u_{k}", nu) for k in range(n)]
+        ss = [ca.SX.sym(f"s_{k}", ns) for k in range(n)]
         theta = ca.SX.sym("theta", p, ocp.n_theta_rows)
         x_ref = ca.SX.sym("x_ref", nx, n + 1)
         step = ocp.discrete_dynamics
-        gaps, objective = [], 0
+        gaps, rows, g_lower, g_upper, ng = [], [], [], [], []
+        objective = 0
+        lower, upper = ocp.x_lower[soft], ocp.x_upper[soft]
         for k in range(n):
             th = theta[:, k if ocp.stage_parameters else 0]
-            gaps.append(step(xs[k], us[k], th) - xs[k + 1])
+            gap = step(xs[k], us[k], th) - xs[k + 1]
+            gaps.append(gap)
+            rows.append(gap)
+            g_lower.append(np.zeros(nx))
+            g_upper.append(np.zeros(nx))
             objective += ocp.stage_cost(xs[k], us[k], x_ref[:, k])
+            soft_node = ns > 0 and k >= ocp.soft_from_node
+            if soft_node:
+                x_soft = xs[k][soft]
+                rows.append(ca.vertcat(x_soft + ss[k], x_soft - ss[k]))
+                g_lower.append(np.concatenate([lower, np.full(ns, -np.inf)]))
+                g_upper.append(np.concatenate([np.full(ns, np.inf), upper]))
+                objective += ocp.soft_l1 * ca.sum1(ss[k]) + ocp.soft_l2 * ca.sumsqr(ss[k])
+            ng.append(2 * ns if soft_node else 0)
+        ng.append(0)
         objective += ocp.terminal_cost(xs[n], x_ref[:, n])
-        w = ca.vertcat(*[v for k in range(n) for v in (xs[k], us[k])], xs[n])
-        node = np.concatenate([ocp.x_lower, ocp.u_lower]), np.concatenate([ocp.x_upper,
-                                                                           ocp.u_upper])
-        w_lower = np.concatenate([np.tile(node[0], n), ocp.x_lower])
-        w_upper = np.concatenate([np.tile(node[1], n), ocp.x_upper])
-        # Node 0 is fixed to x0 by the solvers; the state box starts at node 1.
-        w_lower[:nx], w_upper[:nx] = -np.inf, np.inf
-        w_lower.setflags(write=False)
-        w_upper.setflags(write=False)
+        w = ca.vertcat(*[v for k in range(n) for v in (xs[k], us[k], ss[k])], xs[n])
+        w_lower, w_upper = [], []
+        for k in range(n):
+            x_lo, x_up = ocp.x_lower.copy(), ocp.x_upper.copy()
+            slack_up = np.zeros(ns)
+            if k == 0:  # fixed to x0 by the solvers; the state box starts at node 1
+                x_lo[:], x_up[:] = -np.inf, np.inf
+            elif ng[k]:
+                x_lo[soft], x_up[soft] = -np.inf, np.inf
+                slack_up[:] = np.inf
+            w_lower.append(np.concatenate([x_lo, ocp.u_lower, np.zeros(ns)]))
+            w_upper.append(np.concatenate([x_up, ocp.u_upper, slack_up]))
+        w_lower.append(ocp.x_lower)
+        w_upper.append(ocp.x_upper)
+        arrays = [np.concatenate(a) for a in (w_lower, w_upper, g_lower, g_upper)]
+        for arr in arrays:
+            arr.setflags(write=False)
         return _Transcription(w, ca.vec(theta), ca.vec(x_ref), ca.vertcat(*gaps),
-                              ca.SX(objective), w_lower, w_upper)
+                              ca.vertcat(*rows), arrays[2], arrays[3], tuple(ng),
+                              ca.SX(objective), arrays[0], arrays[1])

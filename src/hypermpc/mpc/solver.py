@@ -32,16 +32,19 @@ Every call returns a :class:`SolveStatus`. On failure (QP/NLP solver failure, Na
 the result, iteration limit of ``"sqp"``/``"ipopt"``) the returned plan is the warm start
 (the shifted previous plan by default), so a controller can keep applying its open-loop
 continuation, or, with ``raise_on_failure=True``, :class:`MPCSolveError` is raised.
-A failed QP's message carries the KKT residual of the point the QP solver stopped at.
+A QP that does not converge is solved once more with careful settings (``qp_retry``, by
+default HPIPM's ``robust`` mode with 100 iterations) before the call counts as failed; a
+failed QP's message carries the KKT residual of the point the QP solver stopped at.
 
 ``qp_accept_tol`` (``"rti"``/``"sqp"``, default 0: off) accepts a QP step that the QP solver
 did not declare converged (HPIPM's iteration or step-length limit) when its relative KKT
 residual, checked here, is at most this value; such calls count ``SolveStatus.inexact_qp``.
-acados' SQP takes an iteration-limited QP step without a check. Off by default because on the
-pendulum swing-up it made control worse: the unconverged steps had the right first control
-(1e-8 from the exact QP solution) but exploding states late in the horizon, which then
-warm-started the next step (HPIPM balance mode: HyperPM 0 of 20 swing-ups with 1e-5 against
-12 of 20 with the shifted-plan fallback).
+acados' SQP takes an iteration-limited QP step without a check. Off by default because it
+needs a well-posed QP: on the pendulum swing-up with a *hard* torque bound it made control
+worse (the unconverged steps had the right first control, 1e-8 from the exact QP solution,
+but exploding states late in the horizon, which then warm-started the next step: HyperPM 0 of
+20 swing-ups with 1e-5 against 12 of 20 with the shifted-plan fallback); with the soft torque
+bound (OCP ``soft_states``) the swing-up uses 1e-6.
 """
 
 from __future__ import annotations
@@ -77,6 +80,17 @@ reported success with relative stationarity residuals of 1e-4 … 1e6 (see
 ``balance`` (iterative refinement) below 2e-8 at ≈ 1.25× the time of ``speed``; ``speed``
 also stopped at its iteration limit less often on the hardest QPs. ``iter_max`` 50 is acados'
 default.
+"""
+
+
+_HPIPM_RETRY = {"hpipm": {"mode": "robust", "iter_max": 100}}
+"""Settings of the second attempt at a QP that did not converge in ``speed`` mode.
+
+On the pendulum swing-up with the soft torque bound, every QP that ``speed`` mode left at its
+50-iteration limit (relative KKT residuals 6e-4 … 26) was solved by ``robust`` (and
+``balance``) mode in 15–33 iterations to residuals ≤ 2e-8, the same solution IPOPT finds;
+``speed`` with 200 iterations still failed on half of them. ``robust`` costs ≈ 2× ``speed``
+per iteration, so it is the retry, not the default: the retry is needed on ≈ 1 % of steps.
 """
 
 
@@ -134,6 +148,8 @@ class SolveStatus:
             (HPIPM's iteration or step-length limit) but whose KKT residual, checked by us,
             was below ``qp_accept_tol`` and which were therefore taken (as acados' SQP does
             with an iteration-limited QP, except that acados does not check).
+        qp_retries: QPs of this call solved a second time with the retry settings
+            (``qp_retry``) because the first solve did not converge.
     """
 
     success: bool
@@ -142,6 +158,7 @@ class SolveStatus:
     solve_time_s: float
     message: str
     inexact_qp: int = 0
+    qp_retries: int = 0
 
 
 class MPCSolveError(RuntimeError):
@@ -160,14 +177,14 @@ def _last_line(err: Exception) -> str:
     return lines[-1] if lines else type(err).__name__
 
 
-def _kkt_residual(h, g, a, b, lbx, ubx, x, lam_a, lam_x, inf: float = np.inf) -> float:
-    """Relative KKT residual of a point of ``min ½xᵀHx + gᵀx s.t. Ax = b, lbx ≤ x ≤ ubx``.
+def _kkt_residual(h, g, a, lba, uba, lbx, ubx, x, lam_a, lam_x, inf: float = np.inf) -> float:
+    """Relative KKT residual of a point of ``min ½xᵀHx + gᵀx s.t. lba ≤ Ax ≤ uba, lbx ≤ x ≤ ubx``.
 
-    CasADi's multiplier convention: ``Hx + g + Aᵀλ_a + λ_x = 0`` with ``λ_x > 0`` on an upper
+    CasADi's multiplier convention: ``Hx + g + Aᵀλ_a + λ_x = 0`` with ``λ > 0`` on an upper
     and ``< 0`` on a lower bound. Returns the largest of the stationarity residual over
-    ``max(1, ‖g‖∞)``, the equality and bound violations over ``max(1, ‖b‖∞)`` and the
-    complementarity ``|λ_i|·slack_i`` (bounds beyond ``±inf`` are taken at ``±inf``, as the
-    QP solver saw them). Sparse CasADi matrices and vectors or NumPy arrays.
+    ``max(1, ‖g‖∞)``, the constraint and bound violations over ``max(1, ‖finite lba, uba‖∞)``
+    and the complementarity ``|λ_i|·slack_i`` (bounds beyond ``±inf`` are taken at ``±inf``,
+    as the QP solver saw them). Sparse CasADi matrices and vectors or NumPy arrays.
     """
     def vec(v):
         return np.asarray(ca.DM(v)).ravel()
@@ -176,15 +193,23 @@ def _kkt_residual(h, g, a, b, lbx, ubx, x, lam_a, lam_x, inf: float = np.inf) ->
         return np.max(np.abs(v), initial=0.0)
 
     h, a = ca.DM(h), ca.DM(a)
-    g, b, x, lam_a, lam_x = (vec(v) for v in (g, b, x, lam_a, lam_x))
+    g, x, lam_a, lam_x = (vec(v) for v in (g, x, lam_a, lam_x))
+    lba, uba = np.maximum(vec(lba), -inf), np.minimum(vec(uba), inf)
     lbx, ubx = np.maximum(vec(lbx), -inf), np.minimum(vec(ubx), inf)
     hx, ax, atl = (vec(v) for v in (ca.mtimes(h, x), ca.mtimes(a, x), ca.mtimes(a.T, lam_a)))
     stationarity = norm(hx + g + atl + lam_x) / max(1.0, norm(g))
-    violation = max(norm(ax - b), np.max(lbx - x, initial=0.0),
-                    np.max(x - ubx, initial=0.0)) / max(1.0, norm(b))
-    slack = np.where(lam_x > 0, ubx - x, x - lbx)
-    complementarity = np.max(np.abs(lam_x * slack), initial=0.0)
-    residual = max(stationarity, violation, complementarity)
+    bounds = np.concatenate([lba, uba])
+    scale = max(1.0, norm(bounds[np.abs(bounds) < inf]))
+    violation = max(np.max(lba - ax, initial=0.0), np.max(ax - uba, initial=0.0),
+                    np.max(lbx - x, initial=0.0), np.max(x - ubx, initial=0.0)) / scale
+
+    def complementarity(lam, value, lower, upper):
+        active = lam != 0  # an inactive infinite bound contributes 0, not 0·inf
+        gap = np.where(lam > 0, upper - value, value - lower)[active]
+        return np.max(np.abs(lam[active] * gap), initial=0.0)
+
+    residual = max(stationarity, violation, complementarity(lam_x, x, lbx, ubx),
+                   complementarity(lam_a, ax, lba, uba))
     return float(residual) if np.isfinite(residual) else np.inf
 
 
@@ -193,7 +218,8 @@ class _GaussNewtonSQP:
 
     def __init__(self, ocp: OCP, max_iter: int, tol: float, must_converge: bool,
                  qp_solver: str = "hpipm", qp_options: dict | None = None,
-                 hessian_regularisation: float = 0.0, qp_accept_tol: float = 0.0):
+                 hessian_regularisation: float = 0.0, qp_accept_tol: float = 0.0,
+                 qp_retry: dict | bool = True):
         if max_iter < 1:
             raise ValueError(f"max_iter must be >= 1, got {max_iter}")
         if hessian_regularisation < 0:
@@ -211,7 +237,7 @@ class _GaussNewtonSQP:
         hessian, gradient = ca.hessian(tr.objective, tr.w)
         if hessian_regularisation > 0:
             hessian = hessian + hessian_regularisation * ca.SX.eye(tr.w.shape[0])
-        jac = ca.jacobian(tr.gaps, tr.w)
+        jac = ca.jacobian(tr.constraints, tr.w)
         nx, n_w = ocp.nx, tr.w.shape[0]
         x0 = ca.SX.sym("x0", nx)
         # QP bounds on the step Δw; node 0 is pinned to the measured state.
@@ -220,63 +246,106 @@ class _GaussNewtonSQP:
         # The sum of every entry is NaN/inf iff one entry is: a one-number finiteness check
         # that saves converting the sparse matrices to NumPy on every call.
         checksum = (ca.sum1(ca.vec(hessian)) + ca.sum1(gradient) + ca.sum1(ca.vec(jac))
-                    + ca.sum1(tr.gaps))
+                    + ca.sum1(tr.constraints))
+        # QP bounds on A·Δw: the gaps closed (−g), the soft-bound rows within their bounds.
+        g_lower = ca.DM(tr.g_lower) - tr.constraints
+        g_upper = ca.DM(tr.g_upper) - tr.constraints
         # One SX function of one stacked input z = [w, x0, θ, x_ref] for the whole horizon:
         # converting a NumPy array to CasADi costs ~15 µs per argument, so one argument and
         # bounds computed in CasADi keep the Python overhead per iteration small; SX is
         # evaluated by CasADi's virtual machine (no JIT compiler needed).
         self.linearise = ca.Function(
             "linearise", [ca.vertcat(tr.w, x0, tr.theta, tr.x_ref)],
-            [hessian, gradient, jac, -tr.gaps, lower, upper, checksum])
+            [hessian, gradient, jac, g_lower, g_upper, lower, upper, checksum])
         self.n_w = n_w
         options: dict[str, Any] = {"error_on_fail": False, **_QP_SILENT[qp_solver]}
         if qp_solver == "hpipm":
             n = ocp.n_nodes
             # The stage dimensions let HPIPM run its Riccati recursion (w is ordered
-            # [x0, u0, x1, u1, …, xN], the gaps stage by stage, no general constraints).
-            options.update(N=n, nx=[ocp.nx] * (n + 1), nu=[ocp.nu] * n + [0],
-                           ng=[0] * (n + 1), **_HPIPM_DEFAULTS)
+            # [x0, v0, x1, v1, …, xN] with v = [u, slacks], the constraints [gap0, con0,
+            # gap1, con1, …] with the soft-bound rows as general constraints).
+            options.update(N=n, nx=[ocp.nx] * (n + 1), nu=[ocp.nu + ocp.n_soft] * n + [0],
+                           ng=list(tr.ng), **_HPIPM_DEFAULTS)
         options.update(qp_options or {})
         self.inf = float(options.get("inf", 1e8)) if qp_solver == "hpipm" else np.inf
-        self.qp = ca.conic("mpc_qp", qp_solver, {"h": hessian.sparsity(), "a": jac.sparsity()},
-                           options)
+        structure = {"h": hessian.sparsity(), "a": jac.sparsity()}
+        self.qp = ca.conic("mpc_qp", qp_solver, structure, options)
+        # The retry: the same QP again with more careful settings when the first solve did
+        # not converge (built once here, used only then).
+        if qp_retry is True:
+            qp_retry = _HPIPM_RETRY if qp_solver == "hpipm" else {}
+        if qp_retry is not False and not isinstance(qp_retry, dict):
+            raise TypeError(f"qp_retry must be a dict of QP options, True (the default retry) "
+                            f"or False (no retry), got {qp_retry!r}")
+        self.retry_qp = None
+        if qp_retry:
+            retry_options = dict(options)
+            for key, value in qp_retry.items():
+                merged = {**retry_options[key], **value} if isinstance(value, dict) and \
+                    isinstance(retry_options.get(key), dict) else value
+                retry_options[key] = merged
+            self.retry_qp = ca.conic("mpc_qp_retry", qp_solver, structure, retry_options)
+
+    def _solve_qp(self, qp, data):
+        """One QP solve: ``(solution, converged, words)``; CasADi input errors propagate."""
+        sol = qp(**data)
+        stats = qp.stats()
+        if stats["success"]:
+            return sol, True, "solved"
+        code = stats.get("return_status")
+        return sol, False, _HPIPM_STATUS.get(code, str(code)) if isinstance(code, int) else code
 
     def iterate(self, w, x0, theta, x_ref):
-        """Run the SQP from ``w``; returns ``(w, status, iterations, inexact, message)``."""
+        """Run the SQP from ``w``; returns ``(w, status, iterations, counts, message)``.
+
+        ``counts`` is ``{"inexact": …, "retried": …}``: QP steps taken unconverged under
+        ``qp_accept_tol`` and QPs solved again with the retry settings.
+        """
         z = np.concatenate([w, x0, theta, x_ref])
-        inexact = 0
+        counts = {"inexact": 0, "retried": 0}
         for it in range(1, self.max_iter + 1):
-            hessian, gradient, jac, neg_gaps, lower, upper, checksum = self.linearise(z)
+            hessian, gradient, jac, g_lower, g_upper, lower, upper, checksum = \
+                self.linearise(z)
             if not np.isfinite(float(checksum)):
-                return w, "non_finite", it, inexact, (
+                return w, "non_finite", it, counts, (
                     "NaN or inf in the model, cost or derivatives at the current iterate; "
                     "check θ and the warm start")
+            data = dict(h=hessian, g=gradient, a=jac, lba=g_lower, uba=g_upper, lbx=lower,
+                        ubx=upper)
             try:
-                sol = self.qp(h=hessian, g=gradient, a=jac, lba=neg_gaps, uba=neg_gaps,
-                              lbx=lower, ubx=upper)
+                sol, converged, words = self._solve_qp(self.qp, data)
+                residual = 0.0 if converged else self._residual(data, sol)
+                if not converged and self.retry_qp is not None \
+                        and not residual <= self.accept_tol:
+                    counts["retried"] += 1
+                    retry, converged, retry_words = self._solve_qp(self.retry_qp, data)
+                    words = f"{words}; retry: {retry_words}"
+                    retry_residual = 0.0 if converged else self._residual(data, retry)
+                    if converged or retry_residual < residual:  # the better of the two
+                        sol, residual = retry, retry_residual
             except RuntimeError as err:  # CasADi's input checks (e.g. lbx > ubx)
-                return w, "solver_failure", it, inexact, _last_line(err)
-            stats = self.qp.stats()
-            if not stats["success"]:
-                code = stats.get("return_status")
-                words = _HPIPM_STATUS.get(code, str(code)) if isinstance(code, int) else code
-                residual = _kkt_residual(hessian, gradient, jac, neg_gaps, lower, upper,
-                                         sol["x"], sol["lam_a"], sol["lam_x"], self.inf)
+                return w, "solver_failure", it, counts, _last_line(err)
+            if not converged:
                 if not residual <= self.accept_tol:
-                    return w, "solver_failure", it, inexact, (f"QP solver failed: {words} (KKT "
-                                                     f"residual {residual:.1e})")
-                inexact += 1
+                    return w, "solver_failure", it, counts, (
+                        f"QP solver failed: {words} (KKT residual {residual:.1e})")
+                counts["inexact"] += 1
             step = np.asarray(sol["x"]).ravel()
             if not np.isfinite(step).all():
-                return w, "non_finite", it, inexact, "NaN or inf in the QP step"
+                return w, "non_finite", it, counts, "NaN or inf in the QP step"
             w = w + step
             z[:self.n_w] = w
             if self.must_converge and np.max(np.abs(step), initial=0.0) <= self.tol:
-                return w, "success", it, inexact, f"converged: step <= {self.tol:g}"
+                return w, "success", it, counts, f"converged: step <= {self.tol:g}"
         if self.must_converge:
-            return w, "iteration_limit", self.max_iter, inexact, (
+            return w, "iteration_limit", self.max_iter, counts, (
                 f"no convergence in max_iter = {self.max_iter} SQP iterations")
-        return w, "success", self.max_iter, inexact, f"{self.max_iter} real-time iteration(s)"
+        return w, "success", self.max_iter, counts, f"{self.max_iter} real-time iteration(s)"
+
+    def _residual(self, data, sol) -> float:
+        return _kkt_residual(data["h"], data["g"], data["a"], data["lba"], data["uba"],
+                             data["lbx"], data["ubx"], sol["x"], sol["lam_a"], sol["lam_x"],
+                             self.inf)
 
 
 _IPOPT_STATUS = {"Solve_Succeeded": "success", "Solved_To_Acceptable_Level": "success",
@@ -292,7 +361,7 @@ class _Ipopt:
         tr = ocp.transcription
         self.nx = ocp.nx
         self.n_theta = tr.theta.shape[0]
-        self.n_gaps = tr.gaps.shape[0]
+        self.g_lower, self.g_upper = tr.g_lower, tr.g_upper
         # Silence everything: IPOPT's banner and log, CasADi's timing table, its warnings
         # on NaN evaluations (reported in the status instead) and the parameter multipliers
         # nobody reads (their evaluation warns when the NLP failed).
@@ -300,32 +369,32 @@ class _Ipopt:
                    "calc_lam_p": False, "ipopt.print_level": 0, "ipopt.sb": "yes"}
         options.update({f"ipopt.{k}": v for k, v in (ipopt_options or {}).items()})
         nlp = {"x": tr.w, "p": ca.vertcat(tr.theta, tr.x_ref), "f": tr.objective,
-               "g": tr.gaps}
+               "g": tr.constraints}
         self.nlp = ca.nlpsol("mpc_ipopt", "ipopt", nlp, options)
         self.w_lower, self.w_upper = tr.w_lower, tr.w_upper
 
     def iterate(self, w, x0, theta, x_ref):
-        """Solve from the primal guess ``w``; returns ``(w, status, iterations, 0, message)``."""
+        """Solve from the primal guess ``w``; returns ``(w, status, iterations, {}, message)``."""
         lower, upper = self.w_lower.copy(), self.w_upper.copy()
         lower[:self.nx] = upper[:self.nx] = x0
         try:
             sol = self.nlp(x0=w, p=np.concatenate([theta, x_ref]), lbx=lower, ubx=upper,
-                           lbg=0.0, ubg=0.0)
+                           lbg=self.g_lower, ubg=self.g_upper)
         except RuntimeError as err:  # CasADi's input checks and evaluation errors
-            return w, "solver_failure", 0, 0, _last_line(err)
+            return w, "solver_failure", 0, {}, _last_line(err)
         stats = self.nlp.stats()
         ipopt_status = str(stats.get("return_status", "unknown"))
         status = _IPOPT_STATUS.get(ipopt_status, "solver_failure")
         w_new = np.asarray(sol["x"]).ravel()
         if status == "success" and not np.isfinite(w_new).all():
             status = "non_finite"
-        return w_new, status, int(stats.get("iter_count", 0)), 0, f"IPOPT: {ipopt_status}"
+        return w_new, status, int(stats.get("iter_count", 0)), {}, f"IPOPT: {ipopt_status}"
 
 
 _OPTIONS = {"rti": {"max_iter", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol"},
+                    "qp_accept_tol", "qp_retry"},
             "sqp": {"max_iter", "tol", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol"},
+                    "qp_accept_tol", "qp_retry"},
             "ipopt": {"ipopt_options"}}
 
 
@@ -381,12 +450,22 @@ class MPCSolver:
         if plan.x.shape != (n + 1, nx) or plan.u.shape != (n, nu):
             raise ValueError(f"warm_start: expected a Plan with x [{n + 1}, {nx}] and "
                              f"u [{n}, {nu}], got x {plan.x.shape} and u {plan.u.shape}")
-        return np.concatenate([np.hstack([plan.x[:-1], plan.u]).ravel(), plan.x[-1]])
+        return np.concatenate([np.hstack([plan.x[:-1], plan.u, self._slacks(plan.x[:-1])])
+                               .ravel(), plan.x[-1]])
+
+    def _slacks(self, x: np.ndarray) -> np.ndarray:
+        """``[N, n_soft]``: the smallest slacks that make the states ``x_0 … x_{N−1}`` feasible."""
+        ocp = self.ocp
+        soft = list(ocp.soft_states)
+        s = np.maximum(0.0, np.maximum(ocp.x_lower[soft] - x[:, soft],
+                                       x[:, soft] - ocp.x_upper[soft]))
+        s[:ocp.soft_from_node] = 0.0
+        return s
 
     def _unpack(self, w: np.ndarray) -> Plan:
         n, nx, nu = self.ocp.n_nodes, self.ocp.nx, self.ocp.nu
-        body = w[:-nx].reshape(n, nx + nu)
-        return Plan(np.vstack([body[:, :nx], w[None, -nx:]]), body[:, nx:])
+        body = w[:-nx].reshape(n, nx + nu + self.ocp.n_soft)
+        return Plan(np.vstack([body[:, :nx], w[None, -nx:]]), body[:, nx:nx + nu])
 
     def cold_start(self, x0) -> Plan:
         """The guess without history: every state ``x0``, controls 0 clipped to the box."""
@@ -448,7 +527,7 @@ class MPCSolver:
         if warm_start is None:
             warm_start = (self.last_plan.shifted() if self.last_plan is not None
                           else self.cold_start(x0))
-        w, status, iterations, inexact, message = self._backend.iterate(
+        w, status, iterations, counts, message = self._backend.iterate(
             self._pack(warm_start), x0, theta_vec, x_ref_vec)
         success = status == "success"
         plan = self._unpack(w) if success else warm_start
@@ -456,7 +535,8 @@ class MPCSolver:
         self.n_failures += not success
         self.last_plan = plan
         self.last_status = SolveStatus(success, status, iterations,
-                                       time.perf_counter() - start, message, inexact)
+                                       time.perf_counter() - start, message,
+                                       counts.get("inexact", 0), counts.get("retried", 0))
         if not success and self.raise_on_failure:
             raise MPCSolveError(self.last_status)
         return plan, self.last_status
@@ -473,9 +553,11 @@ def build_solver(ocp: OCP, method: str = "rti", **options) -> MPCSolver:
             (``"hpipm"``; ``"qrqp"``, ``"osqp"``, ``"daqp"``, ``"piqp"`` for comparison),
             ``qp_options`` (passed to ``casadi.conic``), ``hessian_regularisation`` (added
             to the Gauss–Newton Hessian's diagonal), ``qp_accept_tol`` (take an unconverged
-            QP step whose relative KKT residual is at most this; default 0, off) for
-            ``"rti"``/``"sqp"``; ``tol`` for ``"sqp"``; ``ipopt_options`` (without the
-            ``ipopt.`` prefix) for ``"ipopt"``.
+            QP step whose relative KKT residual is at most this; default 0, off),
+            ``qp_retry`` (options merged into ``qp_options`` for a second attempt at a QP
+            that did not converge; True: HPIPM's ``robust`` mode, :data:`_HPIPM_RETRY`;
+            False: none) for ``"rti"``/``"sqp"``; ``tol`` for ``"sqp"``; ``ipopt_options``
+            (without the ``ipopt.`` prefix) for ``"ipopt"``.
 
     Returns:
         An :class:`MPCSolver`.

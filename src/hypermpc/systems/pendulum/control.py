@@ -5,7 +5,11 @@ same parameters θ = [m, l, b, f, gr] as the trained predictors, RK4 multiple sh
 ``n_nodes`` intervals of ``dt``, |τ| ≤ τ_max, stage cost ``e_xᵀQe_x + uᵀRu`` and terminal
 cost ``terminal_scale·e_xᵀQe_x`` with ``e_x = x − x_ref`` and its angle wrapped to
 [−π, π] (``atan2(sin e, cos e)``, whose derivative is 1, so the Gauss–Newton Hessian stays
-the constant ``2Q``). Target ``x_ref = [π, 0, 0]``.
+the constant ``2Q``). Target ``x_ref = [π, 0, 0]``. The torque bound is soft from node 2 on
+(``soft_torque``; node 1, the torque applied next, and the terminal node stay hard), and a
+QP that HPIPM's fast mode leaves unconverged is retried in its robust mode: with the paper's
+hard bound at every node the real-time QPs fail in most episodes of every controller
+(docs/decisions.md).
 
 Plant: the MuJoCo pendulum with backlash (:class:`~hypermpc.systems.pendulum.sim.
 PendulumSimulator`), torque held over each 0.01 s sample. At step ``i`` the MPC state is
@@ -77,6 +81,15 @@ class SwingUpConfig:
         integral_cost: weigh the stage costs by ``dt`` in the OCP (``Σ dt·ℓ_k + ℓ_N``, the
             discretised ``∫ℓ dt + ℓ_f``, as acados does in the reference); False: ``Σ ℓ_k +
             ℓ_N``.
+        soft_torque: ``(L1, L2)`` weights of a soft torque bound from node 2 on (node 1, the
+            torque applied next, and the terminal node stay hard; OCP ``soft_states``), or
+            None for the hard bound at every node (the paper's formulation). With the hard
+            bound, a plan saturated over a long stretch leaves the linearised upright
+            unstable and uncontrollable, the QP's exact solution explodes late in the
+            horizon and HPIPM stops at its iteration limit (docs/decisions.md).
+        qp_accept_tol: take a QP step HPIPM did not declare converged when its relative KKT
+            residual, checked by us, is at most this (0: never; see
+            :func:`hypermpc.mpc.build_solver`).
     """
 
     n_nodes: int = 350
@@ -94,6 +107,8 @@ class SwingUpConfig:
     method: str = "rti"
     integral_cost: bool = True
     rti_iterations: int = 1
+    soft_torque: tuple[float, float] | None = (100.0, 100.0)
+    qp_accept_tol: float = 1e-6
 
     @property
     def n_steps(self) -> int:
@@ -129,9 +144,12 @@ def swingup_ocp(config: SwingUpConfig) -> OCP:
         return config.terminal_scale * _stage_cost(config, x, zero, r)
 
     tau = config.tau_max
+    soft = {} if config.soft_torque is None else {
+        "soft_states": (2,), "soft_l1": config.soft_torque[0], "soft_l2": config.soft_torque[1],
+        "soft_from_node": 2}
     return OCP(PENDULUM_MPC, config.n_nodes, config.dt, stage_cost=stage, terminal_cost=terminal,
                x_lower=[-np.inf, -np.inf, -tau], x_upper=[np.inf, np.inf, tau],
-               u_lower=-config.dtau_max, u_upper=config.dtau_max, stage_parameters=True)
+               u_lower=-config.dtau_max, u_upper=config.dtau_max, stage_parameters=True, **soft)
 
 
 @functools.lru_cache(maxsize=8)
@@ -202,6 +220,8 @@ class EpisodeResult:
         statuses: failure messages and how often each occurred.
         inexact_steps: steps that took an unconverged but KKT-checked QP step
             (:attr:`~hypermpc.mpc.solver.SolveStatus.inexact_qp`).
+        retried_steps: steps whose QP was solved a second time with the retry settings
+            (:attr:`~hypermpc.mpc.solver.SolveStatus.qp_retries`).
     """
 
     x0: np.ndarray
@@ -218,6 +238,7 @@ class EpisodeResult:
     inference_ms: np.ndarray
     statuses: dict = field(default_factory=dict)
     inexact_steps: int = 0
+    retried_steps: int = 0
 
 
 def run_episode(controller: HyperMPC, simulator, x0, config: SwingUpConfig) -> EpisodeResult:
@@ -228,7 +249,7 @@ def run_episode(controller: HyperMPC, simulator, x0, config: SwingUpConfig) -> E
     T = config.n_steps
     states, applied, contact = [], np.zeros(T), []
     thetas, solve_ms, inference_ms = [], np.zeros(T), np.zeros(T)
-    failed, inexact, statuses = 0, 0, {}
+    failed, inexact, retried, statuses = 0, 0, 0, {}
     for t in range(T):
         x = np.array([obs[0], obs[1], tau_prev])
         states.append(x)
@@ -239,6 +260,7 @@ def run_episode(controller: HyperMPC, simulator, x0, config: SwingUpConfig) -> E
         thetas.append(info.theta[0])
         solve_ms[t], inference_ms[t] = info.solve_s * 1e3, info.inference_s * 1e3
         inexact += info.status.inexact_qp > 0
+        retried += info.status.qp_retries > 0
         if not info.status.success:
             failed += 1
             key = info.status.message
@@ -255,7 +277,7 @@ def run_episode(controller: HyperMPC, simulator, x0, config: SwingUpConfig) -> E
     return EpisodeResult(np.asarray(x0, float), states, applied, np.asarray(contact),
                          np.asarray(thetas), costs, float(config.dt * costs.sum()), final,
                          final < config.success_threshold, failed, solve_ms, inference_ms,
-                         statuses, inexact)
+                         statuses, inexact, retried)
 
 
 def make_controller(name: str, run_dir: str | Path, config: SwingUpConfig, simulator
@@ -267,7 +289,9 @@ def make_controller(name: str, run_dir: str | Path, config: SwingUpConfig, simul
     if run_config["model"] != "pendulum":
         raise ValueError(f"{run_dir}: a {run_config['model']!r} run cannot control the "
                          "pendulum; train one with `hypermpc train pendulum`")
-    options = {"max_iter": config.rti_iterations} if config.method == "rti" else {}
+    options = ({"max_iter": config.rti_iterations, "qp_accept_tol": config.qp_accept_tol}
+               if config.method == "rti" else
+               {"qp_accept_tol": config.qp_accept_tol} if config.method == "sqp" else {})
     solver = build_solver(swingup_ocp(config), config.method, **options)
     horizon, sample_time = run_config["horizon"], run_config["sample_time"]
     if name == "oracle":
@@ -335,6 +359,8 @@ def summarise(episodes: list[EpisodeResult]) -> dict:
         "failed_step_fraction": float(sum(e.failed_steps for e in episodes) / max(steps, 1)),
         "inexact_qp_step_fraction": float(sum(e.inexact_steps for e in episodes)
                                           / max(steps, 1)),
+        "qp_retry_step_fraction": float(sum(e.retried_steps for e in episodes)
+                                        / max(steps, 1)),
         "solve_ms_median": float(np.median(solve)),
         "solve_ms_p95": float(np.percentile(solve, 95)),
         "inference_ms_median": float(np.median(inference)),
