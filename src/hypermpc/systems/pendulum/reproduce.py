@@ -340,7 +340,10 @@ def _mpc_section(payload: dict) -> str:
             f"dq0 ~ U(−0.5, 0.5) (seed {cfg['seed']}, the same for every controller), plant: "
             f"the MuJoCo pendulum with ±{cfg['backlash_deg']:g}° backlash. Real-time "
             f"iteration (one Gauss–Newton SQP step + HPIPM per 0.01 s) with N = "
-            f"{cfg['n_nodes']} nodes × {cfg['dt']:g} s, |τ| ≤ {cfg['tau_max']:g}, Q = "
+            f"{cfg['n_nodes']} nodes × {cfg['dt']:g} s, |τ| ≤ {cfg['tau_max']:g}"
+            + (" (soft from node 2 on, slack penalty {:g}·s + {:g}·s²; unconverged QPs "
+               "retried in HPIPM's robust mode)".format(*cfg["soft_torque"])
+               if cfg.get("soft_torque") else " (hard at every node)") + ", Q = "
             f"diag{tuple(cfg['q'])}, R = {cfg['r']:g}, terminal {cfg['terminal_scale']:g}·Q, "
             "angle error wrapped"
             + (", stage costs weighted by dt in the OCP (Σ dt·ℓ_k + ℓ_N)"
@@ -411,9 +414,11 @@ def _mpc_findings(mpc: dict) -> str:
         text += (" **Not reproduced: the baselines swing up too** (" + ", ".join(
             f"`{n}` {100 * mpc[n]['success_rate']:.0f} %" for n in baselines)
             + "; the paper: 0 %). With the soft torque bound and the QP retry (notes below) "
-            "the real-time MPC's feedback at 100 Hz compensates the backlash a constant model "
-            "cannot see; the paper's separation by success rate appears with the hard torque "
-            "bound, whose QPs fail during the swing-up.")
+            "the real-time MPC's feedback at 100 Hz evidently makes up for the backlash a "
+            "constant model cannot see. With the paper's hard torque bound "
+            "(`--hard-torque-bound`) the QPs fail in most episodes of every controller and "
+            "every success rate drops, HyperPM's included, without the paper's separation "
+            "either (docs/decisions.md).")
         if "hyperpm" in mpc:
             h = mpc["hyperpm"]["cost_mean"]
             text += (" The models differ in cost instead: `hyperpm` " + f"{h:.1f}, "
