@@ -96,11 +96,9 @@ def pendulum_ocp(n_nodes: int, stage_parameters: bool = True, soft: bool = True)
     weights, :class:`~hypermpc.systems.pendulum.control.SwingUpConfig`); False: the paper's
     hard bound at every node.
     """
-    from hypermpc.systems.pendulum.control import SwingUpConfig
+    from hypermpc.systems.pendulum.control import SwingUpConfig, soft_torque_options
 
-    l1, l2 = SwingUpConfig().soft_torque
-    options = {"soft_states": (2,), "soft_l1": l1, "soft_l2": l2, "soft_from_node": 2} \
-        if soft else {}
+    options = soft_torque_options(SwingUpConfig().soft_torque if soft else None)
     return OCP(PENDULUM_MPC, n_nodes, 0.01,
                stage_cost=lambda x, u, r: ca.bilin(Q, x - r, x - r) + R * ca.sumsqr(u),
                terminal_cost=lambda x, r: 10.0 * ca.bilin(Q, x - r, x - r),

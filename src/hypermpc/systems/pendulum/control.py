@@ -44,8 +44,8 @@ from hypermpc.models import PENDULUM_MPC
 from hypermpc.mpc import OCP, build_solver
 from hypermpc.mpc.controller import HyperMPC, PredictorParameters
 
-__all__ = ["SwingUpConfig", "swingup_ocp", "initial_states", "stage_costs", "run_episode",
-           "episode_record",
+__all__ = ["SwingUpConfig", "swingup_ocp", "soft_torque_options", "initial_states",
+           "stage_costs", "run_episode", "episode_record",
            "make_controller", "run_controller", "run_swingup", "summarise", "OracleParameters",
            "CONTROLLERS", "QUICK_SWINGUP", "PAPER_SWINGUP", "TINY_SWINGUP", "SWINGUP_PRESETS",
            "ORACLE_EPISODES"]
@@ -144,12 +144,18 @@ def swingup_ocp(config: SwingUpConfig) -> OCP:
         return config.terminal_scale * _stage_cost(config, x, zero, r)
 
     tau = config.tau_max
-    soft = {} if config.soft_torque is None else {
-        "soft_states": (2,), "soft_l1": config.soft_torque[0], "soft_l2": config.soft_torque[1],
-        "soft_from_node": 2}
     return OCP(PENDULUM_MPC, config.n_nodes, config.dt, stage_cost=stage, terminal_cost=terminal,
                x_lower=[-np.inf, -np.inf, -tau], x_upper=[np.inf, np.inf, tau],
-               u_lower=-config.dtau_max, u_upper=config.dtau_max, stage_parameters=True, **soft)
+               u_lower=-config.dtau_max, u_upper=config.dtau_max, stage_parameters=True,
+               **soft_torque_options(config.soft_torque))
+
+
+def soft_torque_options(weights: tuple[float, float] | None) -> dict:
+    """OCP options of the soft torque bound from node 2 on (``{}`` for None: hard bound)."""
+    if weights is None:
+        return {}
+    return {"soft_states": (2,), "soft_l1": weights[0], "soft_l2": weights[1],
+            "soft_from_node": 2}
 
 
 @functools.lru_cache(maxsize=8)
@@ -289,9 +295,9 @@ def make_controller(name: str, run_dir: str | Path, config: SwingUpConfig, simul
     if run_config["model"] != "pendulum":
         raise ValueError(f"{run_dir}: a {run_config['model']!r} run cannot control the "
                          "pendulum; train one with `hypermpc train pendulum`")
-    options = ({"max_iter": config.rti_iterations, "qp_accept_tol": config.qp_accept_tol}
-               if config.method == "rti" else
-               {"qp_accept_tol": config.qp_accept_tol} if config.method == "sqp" else {})
+    options = {} if config.method == "ipopt" else {"qp_accept_tol": config.qp_accept_tol}
+    if config.method == "rti":
+        options["max_iter"] = config.rti_iterations
     solver = build_solver(swingup_ocp(config), config.method, **options)
     horizon, sample_time = run_config["horizon"], run_config["sample_time"]
     if name == "oracle":
