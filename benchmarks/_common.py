@@ -9,7 +9,7 @@ import numpy as np
 
 from hypermpc.models import PENDULUM
 from hypermpc.predictors import HistoryNormaliser, build_predictor
-from hypermpc.systems.pendulum.experiment import PAPER
+from hypermpc.systems.pendulum.system import PAPER
 
 HISTORY, HORIZON = PAPER.history, PAPER.horizon
 

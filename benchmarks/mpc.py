@@ -37,7 +37,7 @@ X_REF = np.array([np.pi, 0.0, 0.0])
 X0 = np.array([0.5, 0.0, 0.0])
 WARMUP = 5
 N_EXPERIMENT = 350
-"""The swing-up experiment's horizon (``hypermpc.systems.pendulum.control``)."""
+"""The swing-up experiment's horizon (``hypermpc.systems.pendulum.swingup``)."""
 
 
 def hyperpm_loop(n_nodes: int, repeats: int, seed: int = 0) -> dict:
@@ -52,8 +52,8 @@ def hyperpm_loop(n_nodes: int, repeats: int, seed: int = 0) -> dict:
     from hypermpc.models import PENDULUM
     from hypermpc.mpc.controller import HyperMPC, PredictorParameters
     from hypermpc.predictors import HistoryNormaliser, build_predictor
-    from hypermpc.systems.pendulum.control import SwingUpConfig, swingup_ocp
-    from hypermpc.systems.pendulum.experiment import QUICK
+    from hypermpc.systems.pendulum.swingup import SwingUp, SwingUpConfig
+    from hypermpc.systems.pendulum.system import QUICK
 
     rng = np.random.default_rng(seed)
     spec = QUICK.spec("hyperpm")
@@ -62,7 +62,7 @@ def hyperpm_loop(n_nodes: int, repeats: int, seed: int = 0) -> dict:
     predictor = build_predictor(spec, PENDULUM, normaliser, horizon=QUICK.horizon,
                                 key=jax.random.PRNGKey(seed))
     config = SwingUpConfig(n_nodes=n_nodes)
-    ocp = swingup_ocp(config)
+    ocp = SwingUp(config).ocp()
     source = PredictorParameters(predictor, n_nodes=n_nodes, dt=config.dt, sample_time=0.01,
                                  horizon=QUICK.horizon)
     mpc = HyperMPC(build_solver(ocp, "rti"), source, history_length=QUICK.history,
@@ -93,12 +93,14 @@ def pendulum_ocp(n_nodes: int, stage_parameters: bool = True, soft: bool = True)
     """The paper's pendulum OCP with ``n_nodes`` intervals of 0.01 s.
 
     ``soft``: the swing-up experiment's soft torque bound from node 2 on (its default
-    weights, :class:`~hypermpc.systems.pendulum.control.SwingUpConfig`); False: the paper's
+    weights, :class:`~hypermpc.systems.pendulum.swingup.SwingUpConfig`); False: the paper's
     hard bound at every node.
     """
-    from hypermpc.systems.pendulum.control import SwingUpConfig, soft_torque_options
+    from hypermpc.systems.pendulum.swingup import SwingUp, SwingUpConfig
 
-    options = soft_torque_options(SwingUpConfig().soft_torque if soft else None)
+    swingup = SwingUp(SwingUpConfig()).ocp()
+    keys = ("soft_states", "soft_l1", "soft_l2", "soft_from_node")
+    options = {k: getattr(swingup, k) for k in keys} if soft else {}
     return OCP(PENDULUM_MPC, n_nodes, 0.01,
                stage_cost=lambda x, u, r: ca.bilin(Q, x - r, x - r) + R * ca.sumsqr(u),
                terminal_cost=lambda x, r: 10.0 * ca.bilin(Q, x - r, x - r),

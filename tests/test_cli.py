@@ -119,6 +119,10 @@ def test_reproduce_tiny_writes_results_report_and_figures(runner, data_dir, tmp_
         assert 0.0 <= row["success_rate"] <= 1.0 and row["cost_mean"] > 0
         assert row["solver_builds"] == 1  # built once per controller, not per step
     assert "Swing-up MPC" in report and "34.98 ± 7.21" in report
+    checks = {(c["section"], c["subject"], c["metric"]) for c in results["checks"]}
+    assert ("prediction", "hyperpm", "error_mean") in checks
+    assert ("mpc", "const_s", "success_rate") in checks
+    assert all(isinstance(c["met"], bool) for c in results["checks"])
 
 
 def test_control_runs_a_trained_predictor_in_closed_loop(runner, data_dir, tmp_path):
@@ -149,9 +153,99 @@ def test_every_system_is_registered_whatever_was_imported_first():
     import subprocess
     import sys
 
-    code = ("import hypermpc.systems.pendulum.experiment\n"
-            "from hypermpc.systems.registry import get_system\n"
+    code = ("import hypermpc.systems.pendulum.system\n"
+            "from hypermpc.experiment import get_system\n"
             "print(get_system('f1tenth').model.name, get_system('pendulum').model.name)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.split() == ["single_track", "pendulum"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train", "nosuch", "--model", "const_l", "--data", ".", "--out", "x"],
+     "unknown system 'nosuch'"),
+    (["train", "pendulum", "--model", "nosuch", "--data", ".", "--out", "x"],
+     "'nosuch' is not one of"),
+    (["train", "pendulum", "--model", "const_l", "--preset", "huge", "--data", ".",
+      "--out", "x"], "'huge' is not one of"),
+    (["reproduce", "pendulum", "--preset", "nosuch", "--out", "x"], "'nosuch' is not one of"),
+    (["train", "no_file.py:CART", "--model", "const_l", "--data", ".", "--out", "x"],
+     "no such file"),
+])
+def test_unknown_names_are_usage_errors_that_list_the_choices(runner, args, message):
+    result = runner.invoke(main, args)
+    assert result.exit_code == 2, result.output
+    assert message in result.output and "Traceback" not in result.output
+
+
+def test_system_specific_options_and_choices_appear_in_help(runner):
+    result = runner.invoke(main, ["control", "pendulum", "--help"])
+    assert result.exit_code == 0
+    assert "--hard-torque-bound" in result.output and "--nodes" in result.output
+    result = runner.invoke(main, ["train", "f1tenth", "--help"])
+    assert "hyperpm_sigma0.05" in result.output  # ablation variants are choices too
+    result = runner.invoke(main, ["generate", "pendulum", "--help"])
+    assert "--bang-bang-episodes" in result.output
+    result = runner.invoke(main, ["generate", "f1tenth", "--out", "x"])
+    assert result.exit_code == 2 and "no simulator" in result.output
+    result = runner.invoke(main, ["systems"])
+    assert "pendulum" in result.output and "task swingup" in result.output
+
+
+def test_run_errors_name_the_problem(runner, data_dir, tmp_path, f1tenth_csv):
+    const = tmp_path / "const_l"
+    assert runner.invoke(main, ["train", "pendulum", "--model", "const_l", "--data",
+                                str(data_dir), "--out", str(const), "--preset",
+                                "tiny"]).exit_code == 0
+    car = tmp_path / "car"
+    result = runner.invoke(main, ["train", "f1tenth", "--model", "const_l", "--data",
+                                  str(f1tenth_csv), "--out", str(car), "--preset", "tiny"])
+    assert result.exit_code == 0, result.output
+    # --init from a run of another model
+    result = runner.invoke(main, ["train", "f1tenth", "--model", "hyperpm", "--data",
+                                  str(f1tenth_csv), "--out", str(tmp_path / "h"), "--preset",
+                                  "tiny", "--init", str(const)])
+    assert result.exit_code == 2 and "model 'pendulum', not 'single_track'" in result.output
+    # evaluating runs of two systems together
+    result = runner.invoke(main, ["evaluate", "--data", str(data_dir), str(const), str(car)])
+    assert result.exit_code == 2 and "different systems" in result.output
+    # a run of another system in control
+    result = runner.invoke(main, ["control", "pendulum", "--model", str(car), "--out",
+                                  str(tmp_path / "ctl")])
+    assert result.exit_code == 2 and "run of the 'f1tenth' system" in result.output
+    assert not (tmp_path / "ctl" / "control.json").exists()
+    # training into an existing run without --resume/--overwrite keeps it
+    before = (const / "best.eqx").read_bytes()
+    result = runner.invoke(main, ["train", "pendulum", "--model", "const_s", "--data",
+                                  str(data_dir), "--out", str(const), "--preset", "tiny"])
+    assert result.exit_code == 2 and "--overwrite" in result.output
+    assert (const / "best.eqx").read_bytes() == before
+    # --resume with another model says what differs
+    result = runner.invoke(main, ["train", "pendulum", "--model", "const_s", "--data",
+                                  str(data_dir), "--out", str(const), "--preset", "tiny",
+                                  "--resume"])
+    assert result.exit_code == 2 and "predictor.name: 'const_l' → 'const_s'" in result.output
+    for args in (["evaluate", "--data", str(data_dir), str(tmp_path)],
+                 ["control", "pendulum", "--model", str(tmp_path), "--out", str(tmp_path / "c")]):
+        result = runner.invoke(main, args)
+        assert result.exit_code == 2 and "config.json" in result.output
+
+
+def test_divergence_exits_with_3_and_keeps_the_run(runner, tmp_path):
+    from hypermpc.data import DataWarning, load_dataset, save_dataset
+    from hypermpc.models import PENDULUM
+    from hypermpc.systems.pendulum.data import generate_pendulum_data
+
+    clean = generate_pendulum_data(tmp_path / "clean", 12, seed=2, episode_s=1.0)
+    data = load_dataset(clean, PENDULUM)
+    episodes = list(data)
+    for episode in episodes:  # an absurd velocity in every episode: the rollouts overflow
+        episode.states[50, 1] = 1e30
+    save_dataset(tmp_path / "bad", episodes, data.schema)
+    with pytest.warns(DataWarning, match="dq"):
+        result = runner.invoke(main, ["train", "pendulum", "--model", "const_l", "--data",
+                                      str(tmp_path / "bad"), "--out", str(tmp_path / "run"),
+                                      "--preset", "tiny"])
+    assert result.exit_code == 3, result.output
+    assert "diverged" in result.output and "--lr" not in result.output
+    assert json.loads((tmp_path / "run" / "history.json").read_text())["status"] == "diverged"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from hypermpc.data import (
     DataError,
     Dataset,
     DatasetSchema,
+    DataWarning,
     Episode,
     load_dataset,
     save_dataset,
@@ -404,6 +406,53 @@ def test_empty_data_file(tmp_path):
     folder = _per_file(tmp_path, [_frame(), _frame(0)], "csv")
     with pytest.raises(DataError, match=r"episode_1\.csv' has no data rows"):
         load_dataset(folder, PENDULUM)
+
+
+# --------------------------------------------------------------------------------------
+# implausible values: warned about by default, rejected with strict=True
+# --------------------------------------------------------------------------------------
+def test_spike_warns_naming_file_column_row_and_value(tmp_path):
+    frames = [_frame(), _frame(seed=1)]
+    frames[1].loc[6, "dq"] = 1e12
+    folder = _per_file(tmp_path, frames, "csv")
+    with pytest.warns(DataWarning) as record:
+        ds = load_dataset(folder, PENDULUM)
+    assert len(record) == 1
+    msg = str(record[0].message)
+    assert "episode_1.csv', column 'dq', row 6 (0-based data row; line 8 of the CSV)" in msg
+    assert "value 1000000000000.0" in msg and "clean the log" in msg and "strict=True" in msg
+    assert ds.episodes[1].states[6, 1] == 1e12  # the warning changes nothing
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_spike_is_rejected_with_strict(tmp_path, fmt):
+    frames = [_frame(150, seed=0), _frame(150, seed=1, t0=5.0)]
+    frames[1].loc[3, "u"] = -1e12
+    frames[1].loc[8, "u"] = 5e11
+    with pytest.raises(DataError) as info:
+        load_dataset(_with_column(tmp_path, frames, fmt), PENDULUM, strict=True)
+    msg = str(info.value)
+    assert f"all.{fmt}', column 'u', row 153" in msg and "episode 'episode_1' row 3" in msg
+    assert "value -1000000000000.0" in msg and "1 later row(s)" in msg
+    assert "clean the log" in msg
+
+
+def test_clean_log_with_mostly_zero_channels_does_not_warn(tmp_path):
+    frames = [_frame(400, seed=k, t0=5.0 * k) for k in range(2)]
+    for df in frames:
+        df["backlash"] = 0.0  # e.g. the no-backlash simulator: an all-zero extra
+        df["u"] = 0.0  # an idle control: nonzero in < 1 % of the rows, of different sizes
+        df.loc[[20, 90, 150], "u"] = [1e-3, 0.4, 2.0]
+        df["q"] *= 30.0  # angles of tens of radians
+    folder = _per_file(tmp_path, frames, "parquet")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_dataset(folder, PENDULUM, strict=True)
+        load_dataset(folder, PENDULUM)
+    # the same mostly-zero control with a spike is still caught
+    frames[0].loc[120, "u"] = 1e12
+    with pytest.raises(DataError, match=r"episode_0\.parquet', column 'u', row 120.*mostly zero"):
+        load_dataset(_per_file(tmp_path / "spike", frames, "parquet"), PENDULUM, strict=True)
 
 
 # --------------------------------------------------------------------------------------

@@ -19,7 +19,6 @@ from hypermpc.systems.f1tenth import (
     F1TENTH_SPLIT,
     F1TENTH_STRIDE,
     f1tenth_schema,
-    find_default_csv,
     load_f1tenth,
 )
 
@@ -30,11 +29,8 @@ README_ROWS = 19_715
 
 
 @pytest.fixture(scope="module")
-def csv_path() -> Path:
-    path = find_default_csv()
-    if path is None:
-        pytest.skip("the F1TENTH log ../shared/data/f1tenth/lab_rss1_test.csv is not present")
-    return path
+def csv_path(f1tenth_csv) -> Path:
+    return f1tenth_csv
 
 
 @pytest.fixture(scope="module")

@@ -2,17 +2,14 @@
 
 import json
 
-import pytest
 from click.testing import CliRunner
 
 from hypermpc.cli import main
-from hypermpc.systems.f1tenth import F1TENTH_SPLIT, find_default_csv, load_f1tenth
-
-CSV = find_default_csv()
-pytestmark = pytest.mark.skipif(CSV is None, reason="the F1TENTH log is not present")
+from hypermpc.systems.f1tenth import F1TENTH_SPLIT, load_f1tenth
 
 
-def test_train_and_evaluate_on_the_real_logs(tmp_path):
+def test_train_and_evaluate_on_the_real_logs(tmp_path, f1tenth_csv):
+    CSV = f1tenth_csv
     runner = CliRunner()
     run = tmp_path / "const_l"
     result = runner.invoke(main, ["train", "f1tenth", "--model", "const_l", "--data", str(CSV),

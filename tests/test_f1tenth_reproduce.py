@@ -8,11 +8,10 @@ from click.testing import CliRunner
 
 from hypermpc.cli import main
 from hypermpc.data import DataError
+from hypermpc.experiment import reproduce
 from hypermpc.models.car import GRAVITY, MASS, WHEELBASE, front_normal_force
 from hypermpc.predictors import HistoryNormaliser, HyperPMPredictor, PredictorSpec, build_predictor
-from hypermpc.systems.f1tenth import find_default_csv
-from hypermpc.systems.f1tenth import reproduce as repro
-from hypermpc.systems.f1tenth.experiment import F1TENTH_SYSTEM, SIGMA_ABLATION
+from hypermpc.systems.f1tenth import system as repro
 from hypermpc.systems.f1tenth.load_transfer import (
     fit_cg_height,
     longitudinal_acceleration,
@@ -20,9 +19,7 @@ from hypermpc.systems.f1tenth.load_transfer import (
     physical_front_normal_force,
     series_by_absolute_time,
 )
-
-CSV = find_default_csv()
-needs_logs = pytest.mark.skipif(CSV is None, reason="the F1TENTH log is not present")
+from hypermpc.systems.f1tenth.system import F1TENTH_SYSTEM, SIGMA_ABLATION
 
 DT = 0.01
 
@@ -169,23 +166,25 @@ def test_an_ablation_name_builds_the_architecture_not_the_name():
     assert isinstance(predictor, HyperPMPredictor) and predictor.sigma_robust == 0.05
 
 
-def test_missing_data_file_is_a_clear_error(tmp_path, monkeypatch):
+def test_missing_data_file_is_a_clear_error(tmp_path):
     missing = tmp_path / "no_such_log.csv"
     result = CliRunner().invoke(main, ["reproduce", "f1tenth", "--preset", "tiny", "--out",
                                        str(tmp_path / "out"), "--data", str(missing)])
     assert result.exit_code == 2
     assert "--data" in result.output and "no_such_log.csv" in result.output
     with pytest.raises(DataError, match=r"--data .*no_such_log\.csv: no such file"):
-        repro.reproduce_f1tenth(tmp_path / "out", "tiny", data_path=missing)
-    monkeypatch.setattr(repro, "find_default_csv", lambda: None)
-    with pytest.raises(DataError, match="--data PATH"):
-        repro.reproduce_f1tenth(tmp_path / "out", "tiny")
+        reproduce(F1TENTH_SYSTEM, "tiny", tmp_path / "out", data_path=missing)
+    from dataclasses import replace
+
+    no_default = replace(F1TENTH_SYSTEM, data=replace(F1TENTH_SYSTEM.data,
+                                                      default_path=lambda: None))
+    with pytest.raises(DataError, match="pass --data"):
+        reproduce(no_default, "tiny", tmp_path / "out2")
 
 
-@needs_logs
 @pytest.mark.slow
-def test_reproduce_tiny_writes_results_report_and_figures(tmp_path):
-    out = tmp_path / "repro"
+def test_reproduce_tiny_writes_results_report_and_figures(tmp_path, f1tenth_csv):
+    CSV, out = f1tenth_csv, tmp_path / "repro"
     result = CliRunner().invoke(main, ["reproduce", "f1tenth", "--preset", "tiny", "--out",
                                        str(out), "--data", str(CSV)])
     assert result.exit_code == 0, result.output
@@ -197,10 +196,16 @@ def test_reproduce_tiny_writes_results_report_and_figures(tmp_path):
         assert {"error_mean", "error_std", "improvement_pct", "n_windows", "rmse"} <= set(row)
         assert row["n_windows"] == results["settings"]["n_windows_test"] > 0
     assert results["prediction"]["const_s"]["improvement_pct"] == 0.0
-    assert results["timing"]["total_s"] > results["timing"]["train_total_s"] > 0
+    assert results["timing"]["total_s"] > results["timing"]["pool_s"] > 0
     assert set(results["training"]) == set(names) | {"hyperpm_sigma0.05", "hyperpm_sigma0.2"}
-    assert set(results["checks"]) == {"hyperpm_vs_const_l", "hd_s_worse_than_const_s",
-                                      "hyperpm_better_than_eac"}
+    checks = {(c["subject"], c["op"], c["reference"]): c for c in results["checks"]}
+    assert set(checks) == {("hyperpm", "<=", "const_l"), ("hd_s", ">", "const_s"),
+                           ("hyperpm", "<", "hyperpm_eac")}
+    c = checks[("hyperpm", "<=", "const_l")]
+    pred = results["prediction"]
+    assert c["ratio"] == pytest.approx(pred["hyperpm"]["error_mean"]
+                                       / pred["const_l"]["error_mean"])
+    assert c["met"] == (c["ratio"] <= 0.85) and c["paper"] == 0.695
     assert set(results["eac_ablation"]) == {"hyperpm", "hyperpm_eac", "hd_l"}
     sigma = results["sigma_ablation"]
     assert set(sigma) == {"0.05", "0.2", "0.5"} and sigma["0.5"]["run"] == "hyperpm"
@@ -213,7 +218,8 @@ def test_reproduce_tiny_writes_results_report_and_figures(tmp_path):
     assert len(load["pearson_by_lead"]) == results["settings"]["horizon"]
     assert load["f_zf_const_l"] == pytest.approx(front_normal_force(load["l_r_const_l"]))
     report = (out / "report.md").read_text()
-    for text in ("0.0123", "0.01168", "σ_robust", "h_cg", "Pearson", "Why our numbers differ"):
+    for text in ("0.0123", "0.01168", "σ_robust", "h_cg", "Pearson", "Why our numbers differ",
+                 "docs/f1tenth.md"):
         assert text in report
     for png in ("prediction_rollouts.png", "hyperpm_l_r.png", "load_transfer.png",
                 "learning_curves.png", "sigma_ablation.png"):

@@ -8,7 +8,7 @@ from conftest import assert_close
 from hypermpc.integrate import rk4_step
 from hypermpc.models import PENDULUM_MPC, DynamicsModel, Parameter, Variable
 from hypermpc.mpc import OCP, MPCSolveError, Plan, build_solver
-from hypermpc.mpc.solver import _kkt_residual
+from hypermpc.mpc._backends import kkt_residual
 
 
 def _double_integrator(ops, x, u, theta):
@@ -194,6 +194,36 @@ def test_non_finite_model_is_a_failure(method):
     assert not status.success and plan is warm, status
 
 
+@pytest.mark.parametrize("method", ["rti", "ipopt"])
+def test_non_finite_warm_start_is_replaced_by_the_cold_start(method):
+    solver = build_solver(_lq_ocp(5), method)
+    x0, theta, ref = [1.0, -0.5], [2.0], [0.0, 0.0]
+    bad_x = np.zeros((6, 2))
+    bad_x[3, 1] = np.nan
+    for warm in (Plan(bad_x, np.zeros((5, 1))), Plan(np.zeros((6, 2)), np.full((5, 1), np.inf))):
+        plan, status = solver.solve(x0, theta, ref, warm_start=warm)
+        assert status.success and status.cold_start, status
+        assert "cold start" in status.message
+        assert np.isfinite(plan.x).all() and np.isfinite(plan.u).all()
+    # the previous plan is finite, so the next real-time step warm-starts from it
+    plan, status = solver.solve(x0, theta, ref)
+    assert status.success and not status.cold_start, status
+    expected, _ = build_solver(_lq_ocp(5), method).solve(x0, theta, ref)
+    assert_close(plan.u, expected.u, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("method", ["rti", "ipopt"])
+def test_failed_solve_from_a_non_finite_warm_start_returns_a_finite_plan(method):
+    solver = build_solver(_lq_ocp(5), method)
+    warm = Plan(np.full((6, 2), np.nan), np.zeros((5, 1)))
+    plan, status = solver.solve([0.0, 1.0], [0.0], [0.0, 0.0], warm_start=warm)  # m = 0
+    assert not status.success and status.cold_start, status
+    assert np.isfinite(plan.x).all() and np.isfinite(plan.u).all()
+    assert solver.last_plan is plan
+    _, status = solver.solve([0.0, 1.0], [2.0], [0.0, 0.0])  # a valid θ recovers at once
+    assert status.success and not status.cold_start, status
+
+
 def test_sqp_iteration_limit_is_a_failure():
     solver = build_solver(_pendulum_ocp(), "sqp", max_iter=2)
     _, status = solver.solve([0.2, 0.5, 0.0], PENDULUM_MPC.nominal, X_REF_UP)
@@ -212,19 +242,19 @@ def test_kkt_residual_of_a_one_dimensional_qp():
     # min ½x² − 2x s.t. 0 ≤ x ≤ 1: x* = 1 on the upper bound with λ_x = 1 (x + g + λ = 0).
     data = dict(h=ca.DM([[1.0]]), g=[-2.0], a=ca.DM.zeros(0, 1), lba=ca.DM.zeros(0, 1),
                 uba=ca.DM.zeros(0, 1), lbx=[0.0], ubx=[1.0])
-    assert _kkt_residual(**data, x=[1.0], lam_a=ca.DM.zeros(0, 1), lam_x=[1.0]) < 1e-15
+    assert kkt_residual(**data, x=[1.0], lam_a=ca.DM.zeros(0, 1), lam_x=[1.0]) < 1e-15
     # a wrong multiplier breaks stationarity: |1 − 2 + 0| / max(1, |g|) = 0.5
-    assert _kkt_residual(**data, x=[1.0], lam_a=ca.DM.zeros(0, 1), lam_x=[0.0]) == 0.5
+    assert kkt_residual(**data, x=[1.0], lam_a=ca.DM.zeros(0, 1), lam_x=[0.0]) == 0.5
     # interior point with a bound multiplier: stationarity holds, complementarity does not
-    assert _kkt_residual(**data, x=[0.5], lam_a=ca.DM.zeros(0, 1), lam_x=[1.5]) == 0.75
+    assert kkt_residual(**data, x=[0.5], lam_a=ca.DM.zeros(0, 1), lam_x=[1.5]) == 0.75
     # bound violation over max(1, |finite bounds|)
-    assert _kkt_residual(**data, x=[1.25], lam_a=ca.DM.zeros(0, 1), lam_x=[0.75]) == 0.25
+    assert kkt_residual(**data, x=[1.25], lam_a=ca.DM.zeros(0, 1), lam_x=[0.75]) == 0.25
     # the same problem with the bound as a general constraint 0 ≤ x ≤ 1 (a = [1])
     general = dict(h=ca.DM([[1.0]]), g=[-2.0], a=ca.DM([[1.0]]), lba=[0.0], uba=[1.0],
                    lbx=[-np.inf], ubx=[np.inf])
-    assert _kkt_residual(**general, x=[1.0], lam_a=[1.0], lam_x=[0.0]) < 1e-15
-    assert _kkt_residual(**general, x=[0.5], lam_a=[1.5], lam_x=[0.0]) == 0.75
-    assert _kkt_residual(**general, x=[1.25], lam_a=[0.75], lam_x=[0.0]) == 0.25
+    assert kkt_residual(**general, x=[1.0], lam_a=[1.0], lam_x=[0.0]) < 1e-15
+    assert kkt_residual(**general, x=[0.5], lam_a=[1.5], lam_x=[0.0]) == 0.75
+    assert kkt_residual(**general, x=[1.25], lam_a=[0.75], lam_x=[0.0]) == 0.25
 
 
 def _swing_qps(qp_options=None, steps=40):
@@ -244,7 +274,7 @@ def _swing_qps(qp_options=None, steps=40):
         h, g, a, lba, uba, lower, upper, _ = backend.linearise(z)
         plan, status = solver.solve(x, theta, X_REF_UP)
         sol = backend.qp(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lower, ubx=upper)
-        residuals.append(_kkt_residual(h, g, a, lba, uba, lower, upper, sol["x"], sol["lam_a"],
+        residuals.append(kkt_residual(h, g, a, lba, uba, lower, upper, sol["x"], sol["lam_a"],
                                        sol["lam_x"], backend.inf))
         x = plan.x[1]
     return np.array(residuals)

@@ -1,6 +1,7 @@
 """HyperMPC's inputs: the history buffer is aligned exactly as the training windows."""
 
 import numpy as np
+import pytest
 from conftest import assert_close
 
 from hypermpc.data import Episode, make_windows
@@ -37,6 +38,18 @@ def test_history_buffer_prefill_and_shape_check():
         assert "state of shape" in str(exc)
     else:
         raise AssertionError("a wrong state shape must be rejected")
+
+
+def test_history_buffer_rejects_non_finite_values_naming_the_argument():
+    buffer = HistoryBuffer(3, [1.0, 2.0], nu=1)
+    with pytest.raises(ValueError, match=r"^state contains NaN or inf: \[nan, 0\.0\]"):
+        buffer.push([np.nan, 0.0], [0.5])
+    with pytest.raises(ValueError, match=r"^control contains NaN or inf: \[inf\]"):
+        buffer.push([0.0, 0.0], [np.inf])
+    assert_close(buffer.states, [[1, 2]] * 3, rtol=0)  # nothing was recorded
+    assert_close(buffer.controls, np.zeros((3, 1)), rtol=0)
+    with pytest.raises(ValueError, match="initial_state contains NaN"):
+        HistoryBuffer(3, [np.nan, 0.0], nu=1)
 
 
 def test_planned_controls_shift_resample_and_hold():

@@ -8,14 +8,7 @@ from hypermpc.models import PENDULUM, PENDULUM_MPC
 from hypermpc.mpc import OCP, build_solver
 from hypermpc.mpc.controller import HyperMPC, PredictorParameters
 from hypermpc.predictors import ConstantPredictor
-from hypermpc.systems.pendulum.control import (
-    TINY_SWINGUP,
-    X_REF,
-    OracleParameters,
-    initial_states,
-    stage_costs,
-    swingup_ocp,
-)
+from hypermpc.systems.pendulum.swingup import X_REF, SwingUp, SwingUpConfig
 
 
 class Recorder:
@@ -30,7 +23,7 @@ class Recorder:
 
 
 def _controller(n_nodes=12, history=4, planned=6):
-    ocp = swingup_ocp(TINY_SWINGUP.__class__(n_nodes=n_nodes))
+    ocp = SwingUp(SwingUpConfig(n_nodes=n_nodes)).ocp()
     source = Recorder(n_nodes)
     mpc = HyperMPC(build_solver(ocp), source, history_length=history, planned_length=planned,
                    sample_time=0.01, nu=1, plan_controls=lambda plan: plan.x[1:, 2:3])
@@ -71,6 +64,25 @@ def test_step_before_reset_is_an_error():
         mpc.step(np.zeros(3), X_REF)
 
 
+def test_non_finite_observation_or_reset_state_is_rejected_naming_the_argument():
+    mpc, source = _controller()
+    with pytest.raises(ValueError, match=r"^state contains NaN or inf: \[0\.3, nan\]"):
+        mpc.reset([0.3, np.nan])
+    assert mpc.buffer is None
+    x = np.array([0.3, 0.0, 0.0])
+    mpc.reset(x[:2])
+    plan, _ = mpc.step(x, X_REF)
+    with pytest.raises(ValueError, match=r"^state contains NaN or inf: \[nan, 0\.0\]"):
+        mpc.observe([np.nan, 0.0], [plan.x[1, 2]])
+    with pytest.raises(ValueError, match=r"^control contains NaN or inf: \[nan\]"):
+        mpc.observe(x[:2], [np.nan])
+    # the rejected samples never reached the history the predictor sees
+    _, info = mpc.step(x, X_REF)
+    assert info.status.success
+    assert_close(source.calls[-1][0], np.tile([0.3, 0.0], (4, 1)), rtol=0)
+    assert_close(source.calls[-1][1], np.zeros((4, 1)), rtol=0)
+
+
 def test_constant_ocp_is_rejected():
     ocp = OCP(PENDULUM_MPC, 5, 0.01, stage_cost=lambda x, u, r: 0 * x[0],
               terminal_cost=lambda x, r: 0 * x[0], stage_parameters=False)
@@ -86,44 +98,3 @@ def test_predictor_parameters_return_theta_const_past_the_trained_horizon():
     out = source(np.zeros((5, 2)), np.zeros((5, 1)), np.zeros((20, 1)))
     assert out.shape == (30, 5) and out.dtype == np.float64
     assert_close(out, np.tile(theta, (30, 1)), rtol=1e-6)
-
-
-class FakeSimulator:
-    in_contact = True
-
-
-def test_oracle_zeroes_the_gear_ratio_only_while_the_gears_are_apart():
-    sim = FakeSimulator()
-    theta = np.array([1.0, 0.5, 0.1, 0.001, 1.7])
-    oracle = OracleParameters(theta, 8, sim)
-    assert_close(oracle(None, None, None), np.tile(theta, (8, 1)), rtol=0)
-    sim.in_contact = False
-    out = oracle(None, None, None)
-    assert_close(out[:, 4], np.zeros(8), rtol=0)
-    assert_close(out[:, :4], np.tile(theta[:4], (8, 1)), rtol=0)
-
-
-def test_stage_cost_wraps_the_angle_and_initial_states_are_seeded():
-    cfg = TINY_SWINGUP
-    x = np.array([[np.pi, 0, 0], [-np.pi, 0, 0], [3 * np.pi, 0, 0], [0.0, 0, 0]])
-    costs = stage_costs(x, np.zeros(4), cfg)
-    assert_close(costs[:3], np.zeros(3), atol=1e-20)
-    assert_close(costs[3], np.pi ** 2, rtol=1e-12)
-    a, b = initial_states(cfg), initial_states(cfg)
-    assert_close(a, b, rtol=0)
-    assert np.all(np.abs(a[:, 0]) <= np.pi / 2) and np.all(np.abs(a[:, 1]) <= 0.5)
-
-
-def test_swing_up_torque_bound_is_soft_between_node_two_and_the_last_node():
-    from dataclasses import replace
-
-    config = replace(TINY_SWINGUP, n_nodes=6)
-    tr = swingup_ocp(config).transcription
-    stride = 3 + 1 + 1  # x, u = dτ/dt, one slack per node
-    tau_upper = [tr.w_upper[k * stride + 2] for k in range(1, 6)] + [tr.w_upper[-1]]
-    assert tau_upper == [1.0, np.inf, np.inf, np.inf, np.inf, 1.0]  # nodes 1 … 6
-    slack_upper = [tr.w_upper[k * stride + 4] for k in range(6)]
-    assert slack_upper == [0.0, 0.0, np.inf, np.inf, np.inf, np.inf]
-    assert tr.ng == (0, 0, 2, 2, 2, 2, 0)
-    hard = swingup_ocp(replace(config, soft_torque=None))
-    assert hard.n_soft == 0 and hard.transcription.w_upper[3 * 4 + 2] == 1.0  # node 3

@@ -3,14 +3,15 @@
 import json
 from dataclasses import replace
 
+import equinox as eqx
 import jax
 import numpy as np
 import pytest
 
 from hypermpc.data import load_dataset, make_windows, split_episodes
 from hypermpc.models import PENDULUM
-from hypermpc.predictors import HistoryNormaliser, PredictorSpec, build_predictor
-from hypermpc.systems.pendulum.experiment import generate_pendulum_data
+from hypermpc.predictors import HistoryNormaliser, HyperPMConfig, PredictorSpec, build_predictor
+from hypermpc.systems.pendulum.data import generate_pendulum_data
 from hypermpc.systems.pendulum.sim import MOTOR_INERTIA
 from hypermpc.training import checkpoint as ckpt
 from hypermpc.training.trainer import TrainConfig, TrainingDiverged, evaluate_windows, fit, to_batch
@@ -42,7 +43,7 @@ def test_const_l_reaches_near_zero_error_without_backlash(no_backlash_windows, t
     initial, _, _ = evaluate_windows(predictor, to_batch(test), dt=0.01, weights=np.ones(2))
     config = TrainConfig(epochs=40, lr=2e-2, lr_schedule="cosine")
     result = fit(predictor, spec, config, train, val, dt=0.01, weights=np.ones(2),
-                 run_dir=tmp_path / "run", run_config={"model": "pendulum"})
+                 run_dir=tmp_path / "run")
     final, _, _ = evaluate_windows(result.predictor, to_batch(test), dt=0.01,
                                    weights=np.ones(2))
     assert np.mean(initial) > 0.05
@@ -64,37 +65,58 @@ def test_best_epoch_is_selected_and_checkpoint_round_trips(no_backlash_windows, 
     spec, predictor = _const_l(train)
     run_dir = tmp_path / "run"
     config = TrainConfig(epochs=3, steps_per_epoch=5, lr=1e-2)
-    run_config = {"system": "pendulum", "model": "pendulum", "predictor": spec.to_dict(),
-                  "normaliser": ckpt.normaliser_to_dict(predictor_normaliser(train)),
-                  "horizon": HORIZON, "theta_init": PENDULUM.nominal.tolist()}
+    run_config = _run_config(spec, train, config)
     result = fit(predictor, spec, config, train, val, dt=0.01, weights=np.ones(2),
                  run_dir=run_dir, run_config=run_config)
     history = json.loads((run_dir / ckpt.HISTORY_FILE).read_text())
     errors = [h["val_error"] for h in history["history"]]
     assert history["best_epoch"] == int(np.argmin(errors)) == result.best_epoch
+    assert history["status"] == "completed" and history["epochs"] == 3
     loaded, _ = ckpt.load_run(run_dir)
     np.testing.assert_allclose(loaded.theta_const, result.predictor.theta_const, rtol=0)
 
 
-def predictor_normaliser(train):
-    return HistoryNormaliser.fit(PENDULUM, train.history_states, train.history_controls)
+def _run_config(spec, train, config):
+    from hypermpc.data import DatasetSchema
+    from hypermpc.training.run_config import NormaliserConfig, RunConfig
+
+    normaliser = HistoryNormaliser.fit(PENDULUM, train.history_states, train.history_controls)
+    schema = DatasetSchema(model="pendulum", sample_time=0.01, states={"q": "q", "dq": "dq"},
+                           controls={"tau": "tau"})
+    return RunConfig.for_model(
+        PENDULUM, system="pendulum", preset="test", predictor=spec,
+        normaliser=NormaliserConfig.of(normaliser), history=HISTORY, horizon=HORIZON,
+        stride_test=10, sample_time=0.01, theta_init=tuple(PENDULUM.nominal.tolist()),
+        train=config, state_weights=(1.0, 1.0), schema=schema,
+        split={"train": (), "val": (), "test": ()})
 
 
-def test_resume_continues_to_the_same_result(no_backlash_windows, tmp_path):
+@pytest.mark.parametrize("spec", [
+    PredictorSpec("const_l", "long", 16, init_from=None),
+    PredictorSpec("hyperpm", "long", 16, n_reg=0.05, architecture=HyperPMConfig(
+        n_control_points=5, gru_size=4, features=4, hidden2=8))], ids=["const_l", "hyperpm"])
+def test_resume_after_an_interruption_repeats_the_uninterrupted_epochs_bit_for_bit(
+        no_backlash_windows, tmp_path, spec):
+    # HyperPM draws σ_robust noise from the PRNG key and every model shuffles with the
+    # numpy generator: both states must survive the interruption.
     train, val, _ = no_backlash_windows
-    spec, predictor = _const_l(train)
-    config = TrainConfig(epochs=4, steps_per_epoch=3, lr=1e-2)
+    norm = HistoryNormaliser.fit(PENDULUM, train.history_states, train.history_controls)
+    predictor = build_predictor(spec, PENDULUM, norm, horizon=HORIZON, key=jax.random.PRNGKey(0))
+    config = TrainConfig(epochs=5, steps_per_epoch=3, lr=1e-2, seed=7)
     full = fit(predictor, spec, config, train, val, dt=0.01, weights=np.ones(2),
                run_dir=tmp_path / "full")
     fit(predictor, spec, replace(config, epochs=2), train, val, dt=0.01, weights=np.ones(2),
         run_dir=tmp_path / "part")
     resumed = fit(predictor, spec, config, train, val, dt=0.01, weights=np.ones(2),
                   run_dir=tmp_path / "part", resume=True)
-    assert len(resumed.history) == 4
-    assert [h["epoch"] for h in resumed.history] == [0, 1, 2, 3]
-    np.testing.assert_allclose(resumed.history[1]["val_error"], full.history[1]["val_error"],
-                               rtol=1e-6)
-    assert np.isfinite(resumed.best_val_error)
+    assert [h["epoch"] for h in resumed.history] == [0, 1, 2, 3, 4]
+    for a, b in zip(full.history, resumed.history, strict=True):
+        assert (a["train_loss"], a["val_error"]) == (b["train_loss"], b["val_error"])
+    same = jax.tree_util.tree_map(lambda x, y: bool(np.array_equal(x, y)),
+                                  eqx.filter(full.predictor, eqx.is_array),
+                                  eqx.filter(resumed.predictor, eqx.is_array))
+    assert all(jax.tree_util.tree_leaves(same))
+    assert ckpt.RunHistory.read(tmp_path / "part").status == "completed"
 
 
 def test_nan_loss_stops_and_keeps_the_best_checkpoint(no_backlash_windows, tmp_path):
@@ -106,6 +128,9 @@ def test_nan_loss_stops_and_keeps_the_best_checkpoint(no_backlash_windows, tmp_p
     with pytest.raises(TrainingDiverged, match="best checkpoint") as info:
         fit(predictor, spec, TrainConfig(epochs=3, steps_per_epoch=50, lr=1e-2), bad, val,
             dt=0.01, weights=np.ones(2), run_dir=run_dir)
-    assert info.value.result.stopped.startswith("diverged")
+    assert info.value.result.status == "diverged"
+    assert "--lr" not in str(info.value)  # the message suggests only what exists
     assert (run_dir / ckpt.BEST_FILE).exists()
+    history = ckpt.RunHistory.read(run_dir)
+    assert history.status == "diverged" and "loss nan" in history.reason
     assert np.isfinite(np.asarray(info.value.result.predictor.theta_const)).all()

@@ -1,15 +1,25 @@
-"""The ``hypermpc`` command line (SPEC §7)."""
+"""The ``hypermpc`` command line (SPEC §7): every choice comes from the system registry.
+
+``SYSTEM`` is a registered system (``hypermpc systems`` lists them) or a reference
+``path/to/file.py:NAME`` / ``package.module:NAME`` to a user's system or dynamics model.
+The options a system or task declares (``generate`` and ``control``), its predictor names
+and its presets are added to the command once ``SYSTEM`` is known, so ``hypermpc train
+pendulum --help`` shows them. A user error (bad path, bad data, unknown name, a folder in
+use) prints one line and exits with 2; a diverged training exits with 3.
+"""
 
 from __future__ import annotations
 
+import functools
 import sys
+import tempfile
 from pathlib import Path
 
 import click
 
-SYSTEM_NAMES = ("pendulum", "f1tenth")
-SIMULATED = ("pendulum",)
-"""Systems with a built-in simulator (``generate``)."""
+__all__ = ["main"]
+
+EXIT_USAGE, EXIT_DIVERGED, EXIT_JOBS = 2, 3, 4
 
 
 def _progress_factory(desc: str):
@@ -22,9 +32,129 @@ def _progress_factory(desc: str):
     return make
 
 
-def _fail(message: str) -> None:
+def _echo(message: str) -> None:
+    click.echo(message, err=True)
+
+
+def _fail(message: str, code: int = EXIT_USAGE):
     click.echo(f"error: {message}", err=True)
-    sys.exit(2)
+    sys.exit(code)
+
+
+def _user_errors(fn):
+    """One line and a non-zero exit for every user error instead of a traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from hypermpc._io import LockedError
+        from hypermpc._refs import ObjectReferenceError
+        from hypermpc.data import DataError
+        from hypermpc.experiment import ChoiceError
+        from hypermpc.models import ModelError
+        from hypermpc.training.checkpoint import CheckpointError
+        from hypermpc.training.trainer import TrainingDiverged
+
+        try:
+            return fn(*args, **kwargs)
+        except TrainingDiverged as exc:
+            _fail(str(exc), EXIT_DIVERGED)
+        except (DataError, CheckpointError, LockedError, ChoiceError, ModelError,
+                ObjectReferenceError, ValueError) as exc:
+            _fail(str(exc))
+        except MemoryError:
+            _fail("out of memory; ask for less (fewer --episodes, a smaller preset)")
+        except OSError as exc:
+            where = exc.filename or ""
+            _fail(f"{where}: {exc.strerror or exc}; check the path and its permissions")
+
+    return wrapper
+
+
+def _writable_folder(path: str | Path, option: str = "--out") -> Path:
+    """Check that ``path`` can be created and written before any long work starts."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise click.UsageError(f"{option} {path}: is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".hypermpc-write-test-"):
+            pass
+    except OSError as exc:
+        raise click.UsageError(f"{option} {path}: cannot write there ({exc.strerror}); "
+                               "choose another folder") from None
+    return path
+
+
+def _click_option(option) -> click.Option:
+    """A click option from a declared :class:`~hypermpc.experiment.Option`."""
+    if option.type is bool:
+        return click.Option([option.flag], is_flag=True, default=None, help=option.help)
+    if isinstance(option.type, tuple):
+        kind = click.Choice(option.type)
+    elif option.type in (int, float) and option.minimum is not None:
+        kind = (click.IntRange if option.type is int else click.FloatRange)(min=option.minimum)
+    else:
+        kind = option.type
+    return click.Option([option.flag], type=kind, default=None, help=option.help)
+
+
+def _apply_options(options, settings, values: dict):
+    for option in options:
+        value = values.pop(option.dest, None)
+        if value is not None:
+            settings = option.applied(settings, value)
+    return settings
+
+
+class SystemCommand(click.Command):
+    """A command whose first argument is ``SYSTEM`` and whose options depend on it."""
+
+    def __init__(self, *args, system_params=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.system_params = system_params or (lambda system: [])
+
+    def _system_token(self, args: list[str]) -> str | None:
+        takes_value = {name for p in self.params if isinstance(p, click.Option)
+                       and not p.is_flag for name in p.opts}
+        skip = False
+        for token in args:
+            if skip:
+                skip = False
+            elif token == "--":
+                continue
+            elif token.startswith("-"):
+                skip = token in takes_value
+            else:
+                return token
+        return None
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        from hypermpc.experiment import ChoiceError, get_system
+
+        token = self._system_token(args)
+        system = None
+        if token is not None:
+            try:
+                system = get_system(token)
+            except ChoiceError as exc:
+                if not any(a in ("-h", "--help") for a in args):
+                    raise click.UsageError(str(exc), ctx) from None
+        ctx.meta["system"] = system
+        ctx.meta["system_params"] = self.system_params(system)
+        return super().parse_args(ctx, args)
+
+    def get_params(self, ctx: click.Context) -> list[click.Parameter]:
+        params = super().get_params(ctx)
+        return params[:-1] + ctx.meta.get("system_params", []) + params[-1:]  # --help last
+
+
+def _system_arg(fn):
+    return click.argument("system", metavar="SYSTEM")(fn)
+
+
+def _choice(values) -> click.ParamType:
+    """The choices of a known system; any name before SYSTEM is known (``--help``)."""
+    return click.Choice(list(values)) if values else click.STRING
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -32,219 +162,238 @@ def _fail(message: str) -> None:
 def main() -> None:
     """HyperPM and HyperMPC: learn trajectories of an analytic model's parameters.
 
-    Typical use: generate (or bring) data, train predictors, evaluate them, or reproduce
-    a paper experiment with one command.
+    Typical use: generate (or bring) data, train predictors, evaluate them, run one in
+    closed loop, or reproduce a paper experiment with one command. `hypermpc systems`
+    lists the systems, their presets, predictors and tasks.
     """
 
 
 @main.command()
-@click.argument("system", type=click.Choice(SIMULATED))
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+def systems() -> None:
+    """List the systems with their presets, predictors and closed-loop tasks."""
+    from hypermpc.experiment import get_system, system_names
+
+    for name in system_names():
+        s = get_system(name)
+        kind = "simulated" if s.data.generate else f"data: {s.data.help}"
+        click.echo(f"{name} ({s.model.name}, {kind}): presets {', '.join(s.presets)}; "
+                   f"predictors {', '.join(s.predictor_names)}"
+                   + "".join(f"; task {t.name}: {', '.join(t.controllers)}" for t in s.tasks))
+
+
+def _generate_params(system) -> list[click.Parameter]:
+    return [_click_option(o) for o in (system.data.options if system else ())]
+
+
+@main.command(cls=SystemCommand, system_params=_generate_params)
+@_system_arg
+@click.option("--out", "out_dir", required=True, type=click.Path(),
               help="Folder for episodes.parquet and schema.json.")
-@click.option("--episodes", default=360, show_default=True, type=click.IntRange(min=1),
-              help="Number of 10 s episodes.")
+@click.option("--episodes", type=click.IntRange(min=1, max=1_000_000), default=None,
+              help="Number of episodes [default: the quick preset's].")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
-@click.option("--no-backlash", is_flag=True,
-              help="Simulate the pendulum without backlash (sanity-check data).")
-@click.option("--bang-bang-episodes", default=0, show_default=True,
-              type=click.IntRange(min=0),
-              help="This many more episodes with MPC-like bang-bang torques (not in the paper; "
-              "the first --episodes are unchanged).")
-def generate(system: str, out_dir: str, episodes: int, seed: int, no_backlash: bool,
-             bang_bang_episodes: int) -> None:
+@click.option("--overwrite", is_flag=True, help="Replace a dataset already in --out.")
+@click.pass_context
+@_user_errors
+def generate(ctx, system: str, out_dir: str, episodes: int | None, seed: int,
+             overwrite: bool, **extra) -> None:
     """Simulate a dataset for SYSTEM (episodes.parquet + schema.json, the user-data format)."""
     import time
 
-    from hypermpc.systems.registry import get_system
+    from hypermpc._io import FolderLock
+    from hypermpc.data.folder import prepare_dataset_folder
 
-    sysdef = get_system(system)
+    sysdef = ctx.meta["system"]
+    if sysdef.data.generate is None:
+        raise click.UsageError(f"system {sysdef.name!r} has no simulator; bring logs "
+                               f"({sysdef.data.help})")
+    options = _apply_options(sysdef.data.options, {}, extra)
+    n = episodes or sysdef.preset("quick").n_episodes
+    out = _writable_folder(out_dir)
     t0 = time.perf_counter()
-    extra = {"bang_bang_episodes": bang_bang_episodes} if bang_bang_episodes else {}
-    path = sysdef.generate(out_dir, episodes, seed, backlash=not no_backlash, **extra)
-    click.echo(f"wrote {episodes + bang_bang_episodes} episodes to {path} in "
-               f"{time.perf_counter() - t0:.1f} s")
+    with FolderLock(out, "dataset"):
+        prepare_dataset_folder(out, overwrite)
+        path = sysdef.data.generate(out, n, seed, **options)
+    total = n + options.get("bang_bang_episodes", 0)
+    click.echo(f"wrote {total} episodes to {path} in {time.perf_counter() - t0:.1f} s")
 
 
-@main.command()
-@click.argument("system", type=click.Choice(SYSTEM_NAMES))
-@click.option("--model", "predictor", required=True,
-              type=click.Choice(["const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm",
-                                 "hyperpm_eac"]),
-              help="Predictor to train (see the README's table of predictors).")
+def _train_params(system) -> list[click.Parameter]:
+    return [
+        click.Option(["--model", "predictor"], required=True,
+                     type=_choice(system.predictor_names if system else ()),
+                     help="Predictor to train (`hypermpc systems` lists each system's)."),
+        click.Option(["--preset"], default="quick", show_default=True,
+                     type=_choice(system.presets if system else ()),
+                     help="Hyper-parameter preset.")]
+
+
+@main.command(cls=SystemCommand, system_params=_train_params)
+@_system_arg
 @click.option("--data", "data_dir", required=True, type=click.Path(exists=True),
-              help="Dataset folder (with schema.json/.toml) or schema file; for f1tenth "
-              "the CSV log (../shared/data/f1tenth/lab_rss1_test.csv).")
-@click.option("--out", "run_dir", required=True, type=click.Path(file_okay=False),
+              help="Dataset folder (with schema.json/.toml), schema file, or the system's "
+              "log file (`hypermpc systems` says which).")
+@click.option("--out", "run_dir", required=True, type=click.Path(),
               help="Run directory for checkpoints and logs.")
-@click.option("--preset", default="quick", show_default=True,
-              type=click.Choice(["quick", "paper", "tiny"]), help="Hyper-parameter preset.")
 @click.option("--epochs", type=click.IntRange(min=1), default=None,
               help="Override the preset's number of epochs.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Training seed.")
 @click.option("--init", "init_run", type=click.Path(exists=True, file_okay=False),
               default=None, help="Run directory (normally const_l's) whose θ initialises "
               "this predictor; default: the model's nominal values.")
-@click.option("--resume", is_flag=True, help="Continue an interrupted run in --out.")
-def train(system, predictor, data_dir, run_dir, preset, epochs, seed, init_run, resume):
+@click.option("--resume", is_flag=True, help="Continue the run in --out (same settings; more "
+              "--epochs allowed).")
+@click.option("--overwrite", is_flag=True, help="Replace a run already in --out.")
+@click.pass_context
+@_user_errors
+def train(ctx, system, data_dir, run_dir, epochs, seed, init_run, resume, overwrite,
+          predictor, preset):
     """Train one predictor on a dataset; keeps the epoch with the best validation error."""
-    from hypermpc.data import DataError
-    from hypermpc.pipeline import train_run
-    from hypermpc.training.checkpoint import CheckpointError
-    from hypermpc.training.trainer import TrainingDiverged
+    from hypermpc.experiment.pipeline import train_run
 
-    try:
-        result = train_run(system, predictor, data_dir, run_dir, preset_name=preset,
-                           epochs=epochs, seed=seed, init_run=init_run, resume=resume,
-                           progress=_progress_factory(predictor))
-    except (DataError, CheckpointError) as exc:
-        _fail(str(exc))
-    except TrainingDiverged as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(3)
-    click.echo(f"{predictor}: best validation error {result.best_val_error:.5g} at epoch "
-               f"{result.best_epoch}; {result.stopped}; checkpoint in {run_dir}")
+    if resume and overwrite:
+        raise click.UsageError("--resume and --overwrite exclude each other")
+    out = _writable_folder(run_dir)
+    outcome = train_run(ctx.meta["system"], predictor, data_dir, out, preset_name=preset,
+                        epochs=epochs, seed=seed, init_run=init_run, resume=resume,
+                        overwrite=overwrite, progress=_progress_factory(predictor))
+    click.echo(f"{predictor}: best validation error {outcome.best_val_error:.5g} at epoch "
+               f"{outcome.best_epoch}; {outcome.result.description}; checkpoint in {out}")
+    if outcome.status != "completed":
+        sys.exit(EXIT_USAGE)
 
 
 @main.command()
 @click.option("--data", "data_dir", required=True, type=click.Path(exists=True),
-              help="The dataset the runs were trained on.")
+              help="The data the runs were trained on.")
 @click.argument("run_dirs", nargs=-1, required=True, type=click.Path(exists=True,
                                                                      file_okay=False))
 @click.option("--split", default="test", show_default=True,
               type=click.Choice(["train", "val", "test"]), help="Which split to evaluate.")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None,
               help="Also write the prediction section as JSON to this file.")
-def evaluate(data_dir, run_dirs, split, json_out):
+@click.option("--allow-other-data", is_flag=True,
+              help="Evaluate even when --data is not the data the runs were trained on.")
+@_user_errors
+def evaluate(data_dir, run_dirs, split, json_out, allow_other_data):
     """Long-horizon prediction error of trained RUN_DIRS (markdown table)."""
-    from hypermpc._io import atomic_write_json
-    from hypermpc.data import DataError
-    from hypermpc.evaluation.report import prediction_section, prediction_table
-    from hypermpc.pipeline import evaluate_runs
-    from hypermpc.systems.registry import get_system
-    from hypermpc.training.checkpoint import CheckpointError
+    import warnings
 
-    try:
-        results = evaluate_runs(data_dir, list(run_dirs), split=split)
-    except (DataError, CheckpointError, ValueError) as exc:
-        _fail(str(exc))
+    from hypermpc._io import atomic_write_json
+    from hypermpc.evaluation.report import prediction_section, prediction_table
+    from hypermpc.experiment import system_of
+    from hypermpc.experiment.pipeline import evaluate_runs
+
+    if json_out:
+        _writable_folder(Path(json_out).resolve().parent, "--json")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        results = evaluate_runs(data_dir, list(run_dirs), split=split,
+                                allow_other_data=allow_other_data)
+    for w in caught:
+        _echo(f"warning: {w.message}")
     metrics = {n: r["metrics"] for n, r in results.items()}
-    system = get_system(next(iter(results.values()))["config"]["system"])
+    system = system_of(next(iter(results.values()))["config"])
     click.echo(prediction_table(metrics, reference=system.reference))
     if json_out:
         atomic_write_json(json_out, prediction_section(metrics))
 
 
-@main.command()
-@click.argument("system", type=click.Choice(SYSTEM_NAMES))
-@click.option("--preset", default="quick", show_default=True,
-              type=click.Choice(["quick", "paper", "tiny"]),
-              help="quick: minutes on 2 CPU cores; paper: the paper's settings (hours).")
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+def _reproduce_params(system) -> list[click.Parameter]:
+    return [click.Option(["--preset"], required=True,
+                         type=_choice(system.presets if system else ()),
+                         help="quick: minutes on 2 CPU cores; paper: the paper's settings "
+                         "(hours).")]
+
+
+@main.command(cls=SystemCommand, system_params=_reproduce_params)
+@_system_arg
+@click.option("--out", "out_dir", required=True, type=click.Path(),
               help="Output folder: results.json, report.md, figures/, runs/ (and data/).")
 @click.option("--data", "data_path", type=click.Path(exists=True), default=None,
-              help="pendulum: use this dataset instead of generating one; f1tenth: the CSV "
-              "log (default: ../shared/data/f1tenth/lab_rss1_test.csv if present).")
+              help="A simulated system: use this dataset instead of generating one; a system "
+              "of logs: its data (default: the system's, `hypermpc systems` says which).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
 @click.option("--reuse-runs", is_flag=True,
-              help="Keep predictors already trained to completion in OUT/runs with the same "
-              "settings (e.g. after an interruption) instead of training them again.")
+              help="Keep the runs in OUT/runs that completed with the same configuration and "
+              "data (e.g. after an interruption); train the others again.")
+@click.option("--overwrite", is_flag=True, help="Train everything again in an OUT that holds "
+              "an experiment.")
 @click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Training processes (default: min(2, CPU cores)).")
-def reproduce(system, preset, out_dir, data_path, seed, reuse_runs, workers):
+              help="Processes of the job pool (default: min(2, CPU cores)).")
+@click.pass_context
+@_user_errors
+def reproduce(ctx, system, out_dir, data_path, seed, reuse_runs, overwrite, workers, preset):
     """Run a paper experiment end to end and write its report."""
-    from hypermpc.data import DataError
+    from hypermpc.experiment import reproduce as run
 
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
-    kwargs = dict(data_path=data_path, seed=seed, progress_factory=_progress_factory,
-                  log=lambda m: click.echo(m, err=True), workers=workers,
-                  reuse_runs=reuse_runs)
-    try:
-        if system == "pendulum":
-            from hypermpc.systems.pendulum.reproduce import reproduce_pendulum
-
-            payload = reproduce_pendulum(out_dir, preset, **kwargs)
-        else:
-            from hypermpc.systems.f1tenth.reproduce import reproduce_f1tenth
-
-            payload = reproduce_f1tenth(out_dir, preset, **kwargs)
-    except DataError as exc:
-        _fail(str(exc))
-    pred = payload["prediction"]
-    for name, row in pred.items():
+    out = _writable_folder(out_dir)
+    payload = run(ctx.meta["system"], preset, out, data_path=data_path, seed=seed,
+                  workers=workers, reuse_runs=reuse_runs, overwrite=overwrite, log=_echo)
+    for name, row in payload["prediction"].items():
         click.echo(f"{name:12s} error {row['error_mean']:.4g} ± {row['error_std']:.3g}")
-    click.echo(f"total {payload['timing']['total_s']:.0f} s; report: {Path(out_dir) / 'report.md'}")
+    for name, row in payload.get("mpc", {}).items():
+        click.echo(f"{name:12s} success {100 * row['success_rate']:.0f} %, cost "
+                   f"{row['cost_mean']:.2f}")
+    click.echo(f"total {payload['timing']['total_s']:.0f} s; report: {out / 'report.md'}")
+    if payload.get("failed_jobs"):
+        _fail("these jobs failed (results of the others are written): "
+              + "; ".join(f"{n}: {e}" for n, e in payload["failed_jobs"].items()), EXIT_JOBS)
 
 
-@main.command()
-@click.argument("system", type=click.Choice(SIMULATED))
+def _control_params(system) -> list[click.Parameter]:
+    tasks = system.tasks if system else ()
+    options = {o.flag: o for t in tasks for o in t.options}
+    return [click.Option(["--task"], type=_choice([t.name for t in tasks]),
+                         default=None, help="Closed-loop task [default: the system's first]."),
+            click.Option(["--preset"], default="quick", show_default=True,
+                         type=_choice(system.presets if system else ()),
+                         help="Preset whose task settings are the defaults."),
+            *(_click_option(o) for o in options.values())]
+
+
+@main.command(cls=SystemCommand, system_params=_control_params)
+@_system_arg
 @click.option("--model", "run_dir", required=True,
               type=click.Path(exists=True, file_okay=False),
-              help="Run directory of a trained pendulum predictor (hypermpc train).")
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Run directory of a trained predictor of SYSTEM (hypermpc train).")
+@click.option("--out", "out_dir", required=True, type=click.Path(),
               help="Output folder: control.json and figures.")
-@click.option("--episodes", type=click.IntRange(min=1), default=20, show_default=True,
-              help="Swing-up episodes.")
-@click.option("--seed", default=42, show_default=True, type=int,
-              help="Seed of the initial states.")
-@click.option("--nodes", type=click.IntRange(min=2), default=350, show_default=True,
-              help="MPC shooting nodes (× 0.01 s).")
-@click.option("--seconds", type=click.FloatRange(min=0.01), default=10.0, show_default=True,
-              help="Episode length.")
-@click.option("--oracle", is_flag=True,
-              help="Use the run as the oracle's base: its θ with gr = 0 while the simulated "
-              "gears are apart (train it on --no-backlash data).")
-@click.option("--no-backlash", is_flag=True, help="Control the pendulum without backlash.")
-@click.option("--method", type=click.Choice(["rti", "sqp", "ipopt"]), default="rti",
-              show_default=True, help="MPC solver.")
-@click.option("--terminal-scale", type=click.FloatRange(min=0), default=10.0,
-              show_default=True,
-              help="Terminal weight = this × Q (the paper: 10; the reference code: 350).")
-@click.option("--hard-torque-bound", is_flag=True,
-              help="Hard |τ| ≤ 1 at every node (the paper's formulation) instead of the "
-                   "default soft bound from node 2 on.")
-@click.option("--qp-accept-tol", type=click.FloatRange(min=0), default=1e-6, show_default=True,
-              help="Take a QP step HPIPM did not declare converged when its relative KKT "
-                   "residual is at most this (0: count every such step as a failure).")
-def control(system, run_dir, out_dir, episodes, seed, nodes, seconds, oracle, no_backlash,
-            method, terminal_scale, hard_torque_bound, qp_accept_tol):
-    """Swing-up with HyperMPC: a trained predictor feeds stage-wise parameters to the MPC."""
-    from dataclasses import asdict, replace
+@click.option("--episodes", type=click.IntRange(min=1), default=None,
+              help="Episodes [default: the preset's].")
+@click.option("--seed", type=int, default=None, help="Seed of the initial conditions "
+              "[default: the preset's].")
+@click.option("--oracle", "oracle", is_flag=False, flag_value="oracle", default=None,
+              help="Run the task's oracle (default name: oracle) on the run's θ_const.")
+@click.option("--force", is_flag=True, help="Control with a run that diverged or never "
+              "improved on its initial weights.")
+@click.option("--overwrite", is_flag=True, help="Replace a control.json already in --out.")
+@click.pass_context
+@_user_errors
+def control(ctx, system, run_dir, out_dir, episodes, seed, oracle, force, overwrite, task,
+            preset, **extra):
+    """Closed loop with HyperMPC: a trained predictor feeds stage-wise θ to the MPC."""
+    from dataclasses import replace
 
-    from hypermpc._io import atomic_write_json
-    from hypermpc.systems.pendulum.control import QUICK_SWINGUP, episode_record, run_controller
-    from hypermpc.systems.pendulum.reproduce import mpc_figures
-    from hypermpc.training.checkpoint import CheckpointError, read_config
+    from hypermpc.experiment.control import run_control
 
-    try:
-        run_config = read_config(run_dir)
-    except CheckpointError as exc:
-        _fail(str(exc))
-    name = "oracle" if oracle else run_config["predictor"]["name"]
-    config = replace(QUICK_SWINGUP, n_episodes=episodes, seed=seed, n_nodes=nodes,
-                     episode_s=seconds, backlash_deg=None if no_backlash else 15.0,
-                     method=method, terminal_scale=terminal_scale,
-                     qp_accept_tol=qp_accept_tol,
-                     **({"soft_torque": None} if hard_torque_bound else {}))
-    try:
-        result = run_controller(name, run_dir, config,
-                                log=lambda m: click.echo(m, err=True))
-    except ValueError as exc:
-        _fail(str(exc))
-    out = Path(out_dir)
-    figures = mpc_figures(out / "figures", {name: result}, config)
-    episodes_out = [episode_record(e) for e in result["episodes"]]
-    atomic_write_json(out / "control.json", {
-        "system": system, "controller": name, "run_dir": str(run_dir),
-        "mpc": {name: result["summary"]}, "settings": asdict(config),
-        "episodes": episodes_out})
-    s = result["summary"]
-    click.echo(f"{name}: cost {s['cost_mean']:.2f} ± {s['cost_std']:.2f}, success "
-               f"{100 * s['success_rate']:.0f} %, solver failures in "
+    sysdef = ctx.meta["system"]
+    decl = sysdef.task(task)
+    settings = _apply_options(decl.options, decl.settings_for(preset), extra)
+    if episodes is not None:
+        settings = replace(settings, n_episodes=episodes)
+    if seed is not None:
+        settings = replace(settings, seed=seed)
+    out = _writable_folder(out_dir)
+    report = run_control(sysdef, decl, settings, run_dir, out, oracle=oracle, force=force,
+                         overwrite=overwrite, log=_echo)
+    s = report["mpc"][report["controller"]]
+    click.echo(f"{report['controller']}: cost {s['cost_mean']:.2f} ± {s['cost_std']:.2f}, "
+               f"success {100 * s['success_rate']:.0f} %, solver failures in "
                f"{100 * s['solver_failure_rate']:.0f} % of episodes "
                f"({100 * s['failed_step_fraction']:.1f} % of steps), solve "
                f"{s['solve_ms_median']:.2f} ms median; wrote {out / 'control.json'} and "
-               f"{', '.join(str(p) for p in figures)}")
-
+               f"{', '.join(report['figures'])}")
 
 if __name__ == "__main__":
     main()

@@ -15,10 +15,8 @@ also the episode id), and what to do about it.
 
 from __future__ import annotations
 
-import glob
 import os
-import re
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -26,6 +24,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from hypermpc.data._checks import (
+    Locator,
+    check_finite,
+    check_scale,
+    check_time,
+    episode_ids,
+    to_float,
+)
+from hypermpc.data._files import read_table, relative, resolve_files, strip_suffix
 from hypermpc.data.schema import (
     DataError,
     DatasetSchema,
@@ -39,9 +46,6 @@ if TYPE_CHECKING:
 
 __all__ = ["DataError", "Episode", "Dataset", "load_dataset", "save_dataset"]
 
-_CSV_SUFFIXES = (".csv", ".csv.gz")
-_PARQUET_SUFFIXES = (".parquet", ".pq")
-_DEFAULT_PATTERNS = tuple(f"*{s}" for s in _CSV_SUFFIXES + _PARQUET_SUFFIXES)
 SAVED_FILE = "episodes.parquet"
 """File name written by :func:`save_dataset`."""
 
@@ -203,186 +207,8 @@ class Dataset:
 
 
 # --------------------------------------------------------------------------------------
-# helpers
+# reading one file
 # --------------------------------------------------------------------------------------
-def _natural_key(path: Path) -> list[object]:
-    parts = re.split(r"(\d+)", str(path))
-    return [int(p) if p.isdigit() else p for p in parts]
-
-
-def _strip_suffix(name: str) -> str:
-    low = name.lower()
-    for s in _CSV_SUFFIXES + _PARQUET_SUFFIXES:
-        if low.endswith(s):
-            return name[: -len(s)]
-    return name
-
-
-def _relative(path: Path, root: Path) -> str:
-    try:
-        return path.relative_to(root).as_posix()
-    except ValueError:
-        return str(path)
-
-
-def _has_magic(pattern: str) -> bool:
-    return any(c in pattern for c in "*?[")
-
-
-def _resolve_files(schema: DatasetSchema, schema_file: Path) -> list[Path]:
-    root = schema_file.parent
-    patterns = schema.files or _DEFAULT_PATTERNS
-    out: list[Path] = []
-    for pat in patterns:
-        full = os.path.join(root, pat)
-        if _has_magic(pat):
-            matches = [Path(m) for m in glob.glob(full, recursive=True) if os.path.isfile(m)]
-        else:
-            matches = [Path(full)] if os.path.isfile(full) else []
-        matches = [m for m in matches if m.resolve() != schema_file.resolve()]
-        if not matches and schema.files:
-            what = "pattern" if _has_magic(pat) else "file"
-            raise DataError(
-                f"schema file '{schema_file}': {what} {pat!r} in 'files' matched no file in "
-                f"'{root}'; fix the name/pattern (it is relative to the schema's folder)"
-            )
-        for m in sorted(matches, key=_natural_key):
-            if m not in out:
-                out.append(m)
-    if not out:
-        raise DataError(
-            f"schema file '{schema_file}': no data files matched in '{root}' (looked for "
-            f"{list(patterns)}); put the CSV/Parquet files next to the schema or list them in "
-            "the schema's 'files'"
-        )
-    return out
-
-
-def _read_table(path: Path) -> tuple[pd.DataFrame, bool]:
-    name = path.name.lower()
-    if name.endswith(_CSV_SUFFIXES):
-        kind, is_csv = "CSV", True
-    elif name.endswith(_PARQUET_SUFFIXES):
-        kind, is_csv = "Parquet", False
-    else:
-        raise DataError(
-            f"file '{path}': unsupported file type; supported extensions are "
-            f"{list(_CSV_SUFFIXES + _PARQUET_SUFFIXES)} — convert the file or remove it from "
-            "the schema's 'files'"
-        )
-    try:
-        df = pd.read_csv(path, low_memory=False) if is_csv else pd.read_parquet(path)
-    except Exception as e:  # pandas/pyarrow raise many exception types for bad files
-        raise DataError(
-            f"cannot read file '{path}' as {kind}: {type(e).__name__}: {e}. Check that it is a "
-            f"valid {kind} file" + (" with a header row" if is_csv else "") + "."
-        ) from None
-    df.columns = [str(c) for c in df.columns]
-    return df.reset_index(drop=True), is_csv
-
-
-class _Locator:
-    """Formats 'file ..., row ...' locations for error messages."""
-
-    def __init__(self, path: Path | str, is_csv: bool, episode_ids: np.ndarray | None,
-                 episode_starts: dict[str, int] | None = None, label: str = "file") -> None:
-        self.path = path
-        self.is_csv = is_csv
-        self.episode_ids = episode_ids
-        self.episode_starts = episode_starts or {}
-        self.label = label
-
-    def __call__(self, row: int, column: str | None = None) -> str:
-        s = f"{self.label} '{self.path}'"
-        if column is not None:
-            s += f", column {column!r}"
-        s += f", row {row}"
-        if self.is_csv:
-            s += f" (0-based data row; line {row + 2} of the CSV)"
-        if self.episode_ids is not None:
-            ep = str(self.episode_ids[row])
-            start = self.episode_starts.get(ep)
-            s += f", episode {ep!r}"
-            if start is not None:
-                s += f" row {row - start}"
-        return s
-
-
-def _to_float(df: pd.DataFrame, col: str, loc: _Locator) -> np.ndarray:
-    s = df[col]
-    if pd.api.types.is_bool_dtype(s) or pd.api.types.is_numeric_dtype(s):
-        return s.to_numpy(dtype=np.float64, na_value=np.nan)
-    coerced = pd.to_numeric(s, errors="coerce")
-    bad = np.flatnonzero(coerced.isna().to_numpy() & s.notna().to_numpy())
-    if bad.size:
-        r = int(bad[0])
-        raise DataError(
-            f"{loc(r, col)}: value {s.iloc[r]!r} is not a number; fix or remove that row"
-        )
-    return coerced.to_numpy(dtype=np.float64, na_value=np.nan)
-
-
-def _check_finite(values: np.ndarray, columns: Sequence[str], loc: Callable[[int, str], str]
-                  ) -> None:
-    bad = ~np.isfinite(values)
-    if bad.any():
-        r = int(np.argmax(bad.any(axis=1)))
-        c = int(np.argmax(bad[r]))
-        raise DataError(
-            f"{loc(r, columns[c])}: value is {values[r, c]} (NaN and ±inf are not allowed). "
-            "Fill or drop the missing samples, or split the episode at the gap."
-        )
-
-
-def _check_time(t: np.ndarray, sample_time: float, tol: float, column: str,
-                loc: Callable[[int, str], str]) -> None:
-    """Strictly increasing, uniform steps; ``loc(k, column)`` locates sample k of ``t``."""
-    if t.shape[0] < 2:
-        return
-    dt = np.diff(t)
-    bad = np.flatnonzero(dt <= 0)
-    if bad.size:
-        r = int(bad[0]) + 1
-        raise DataError(
-            f"{loc(r, column)}: time does not increase (t = {float(t[r])!r} s after "
-            f"t = {float(t[r - 1])!r} s in the previous row). Sort the rows by time, remove "
-            "duplicated rows, or give separate runs separate episode ids."
-        )
-    scale = np.maximum(np.abs(t[1:]), np.abs(t[:-1]))
-    allowed = tol * sample_time + 4 * np.finfo(np.float64).eps * scale
-    bad = np.flatnonzero(np.abs(dt - sample_time) > allowed)
-    if bad.size:
-        r = int(bad[0]) + 1
-        raise DataError(
-            f"{loc(r, column)}: time step {dt[r - 1]:.9g} s (from the previous row) differs "
-            f"from the expected sample_time {sample_time:.9g} s (relative tolerance "
-            f"{tol:g}). Resample the log to a uniform grid, split the episode at gaps, or "
-            "fix 'sample_time'/'time_tolerance' in the schema."
-        )
-
-
-def _episode_ids(df: pd.DataFrame, col: str, loc: _Locator) -> np.ndarray:
-    s = df[col]
-    na = np.flatnonzero(s.isna().to_numpy())
-    if na.size:
-        raise DataError(
-            f"{loc(int(na[0]), col)}: the episode id is missing; give every row an episode id"
-        )
-    if pd.api.types.is_bool_dtype(s):
-        ids = s.astype(str).to_numpy()
-    elif pd.api.types.is_integer_dtype(s):
-        ids = s.to_numpy(dtype=np.int64).astype(str)
-    elif pd.api.types.is_float_dtype(s):
-        v = s.to_numpy(dtype=np.float64)
-        inf = np.flatnonzero(~np.isfinite(v))
-        if inf.size:
-            raise DataError(f"{loc(int(inf[0]), col)}: the episode id is {v[inf[0]]}")
-        ids = v.astype(np.int64).astype(str) if np.all(v == np.round(v)) else v.astype(str)
-    else:
-        ids = s.astype(str).to_numpy()
-    return np.asarray(ids, dtype=object)
-
-
 def _column_roles(schema: DatasetSchema) -> dict[str, list[str]]:
     roles: dict[str, list[str]] = {}
     for kind, label in (("states", "state"), ("controls", "control"), ("extras", "extra")):
@@ -395,9 +221,10 @@ def _column_roles(schema: DatasetSchema) -> dict[str, list[str]]:
     return roles
 
 
-def _episodes_from_file(path: Path, root: Path, schema: DatasetSchema) -> list[Episode]:
-    df, is_csv = _read_table(path)
-    source = _relative(path, root)
+def _episodes_from_file(path: Path, root: Path, schema: DatasetSchema,
+                        strict: bool) -> list[Episode]:
+    df, is_csv = read_table(path)
+    source = relative(path, root)
     roles = _column_roles(schema)
     missing = [c for c in roles if c not in df.columns]
     if missing:
@@ -413,7 +240,7 @@ def _episodes_from_file(path: Path, root: Path, schema: DatasetSchema) -> list[E
     # episode blocks
     ids: np.ndarray | None = None
     if schema.episode_column is not None:
-        ids = _episode_ids(df, schema.episode_column, _Locator(path, is_csv, None))
+        ids = episode_ids(df, schema.episode_column, Locator(path, is_csv, None))
         change = np.flatnonzero(ids[1:] != ids[:-1]) + 1
         starts = np.concatenate([[0], change]).astype(int)
         block_ids = [str(ids[s]) for s in starts]
@@ -428,18 +255,19 @@ def _episodes_from_file(path: Path, root: Path, schema: DatasetSchema) -> list[E
                 )
             first_start[b] = int(s)
         blocks = list(zip(block_ids, starts, [*starts[1:], n], strict=True))
-        loc = _Locator(path, is_csv, ids, first_start)
+        loc = Locator(path, is_csv, ids, first_start)
     else:
-        blocks = [(_strip_suffix(source), 0, n)]
-        loc = _Locator(path, is_csv, None)
+        blocks = [(strip_suffix(source), 0, n)]
+        loc = Locator(path, is_csv, None)
 
-    # numeric channels, checked for NaN/inf over the whole file
-    value_cols = list(dict.fromkeys(
-        [*schema.states.values(), *schema.controls.values(), *schema.extras.values()]
-        + ([schema.time_column] if schema.time_column is not None else [])
-    ))
-    values = np.stack([_to_float(df, c, loc) for c in value_cols], axis=1)
-    _check_finite(values, value_cols, loc)
+    # numeric channels, checked for NaN/inf and implausible magnitudes over the whole file
+    channel_cols = list(dict.fromkeys(
+        [*schema.states.values(), *schema.controls.values(), *schema.extras.values()]))
+    value_cols = channel_cols + ([schema.time_column] if schema.time_column is not None else [])
+    values = np.stack([to_float(df, c, loc) for c in value_cols], axis=1)
+    check_finite(values, value_cols, loc)
+    # not the time column: absolute timestamps are large next to t = 0 legitimately
+    check_scale(values[:, :len(channel_cols)], channel_cols, loc, strict)
     col_index = {c: k for k, c in enumerate(value_cols)}
     xs = values[:, [col_index[c] for c in schema.states.values()]]
     us = values[:, [col_index[c] for c in schema.controls.values()]]
@@ -452,7 +280,7 @@ def _episodes_from_file(path: Path, root: Path, schema: DatasetSchema) -> list[E
     for ep_id, a, b in blocks:
         if t_all is not None:
             t = t_all[a:b]
-            _check_time(t, schema.sample_time, schema.time_tolerance, schema.time_column,
+            check_time(t, schema.sample_time, schema.time_tolerance, schema.time_column,
                         lambda k, c, a=a: loc(a + k, c))
         else:
             t = np.arange(b - a, dtype=np.float64) * schema.sample_time
@@ -471,7 +299,7 @@ def _episodes_from_file(path: Path, root: Path, schema: DatasetSchema) -> list[E
 # public functions
 # --------------------------------------------------------------------------------------
 def load_dataset(path: str | os.PathLike[str], model: DynamicsModel,
-                 min_length: int = 2) -> Dataset:
+                 min_length: int = 2, *, strict: bool = False) -> Dataset:
     """Load and check a dataset described by a schema file.
 
     Args:
@@ -480,6 +308,9 @@ def load_dataset(path: str | os.PathLike[str], model: DynamicsModel,
         model: the dynamics model; the schema must name exactly its states and controls.
             The returned arrays follow the model's state/control order.
         min_length: minimum number of samples per episode (pass history + horizon).
+        strict: reject a file with an implausible value (a state, control or extra more than
+            ``1e6`` times the typical magnitude of its column in that file) instead of
+            warning with :class:`DataWarning`.
 
     Returns:
         The dataset, episodes in file order (files as listed in the schema, glob matches in
@@ -489,8 +320,12 @@ def load_dataset(path: str | os.PathLike[str], model: DynamicsModel,
         DataError: for a bad or mismatching schema, no matched files, unreadable files or
             unsupported extensions, missing columns, non-numeric/NaN/inf values,
             non-increasing or non-uniform time, non-contiguous or duplicate episode ids, and
-            episodes shorter than ``min_length``; the message names the file, column and row
-            (or episode) and what to do.
+            episodes shorter than ``min_length``, and with ``strict`` implausible values;
+            the message names the file, column and row (or episode) and what to do.
+
+    Warns:
+        DataWarning: for each column of a file with an implausible value (unless ``strict``),
+            naming the file, column, row and value.
     """
     if isinstance(min_length, bool) or not isinstance(min_length, int | np.integer) \
             or min_length < 1:
@@ -504,8 +339,8 @@ def load_dataset(path: str | os.PathLike[str], model: DynamicsModel,
     root = schema_file.parent
     episodes: list[Episode] = []
     where: dict[str, Path] = {}
-    for f in _resolve_files(schema, schema_file):
-        for ep in _episodes_from_file(f, root, schema):
+    for f in resolve_files(schema, schema_file):
+        for ep in _episodes_from_file(f, root, schema, strict):
             if ep.id in where:
                 raise DataError(
                     f"duplicate episode id {ep.id!r}: in file '{where[ep.id]}' and in file "
@@ -567,13 +402,13 @@ def save_dataset(folder: str | os.PathLike[str], dataset_or_episodes: Dataset | 
     Dataset(out_schema, episodes)  # shape and id checks
 
     for ep in episodes:
-        loc = _Locator(ep.source or "<memory>", False, None, label="episode " + repr(ep.id)
+        loc = Locator(ep.source or "<memory>", False, None, label="episode " + repr(ep.id)
                        + " from")
         chans = np.concatenate([ep.t[:, None], ep.states, ep.controls,
                                 *[v[:, None] for v in ep.extras.values()]], axis=1)
         names = ["t", *schema.states, *schema.controls, *ep.extras]
-        _check_finite(chans, names, loc)
-        _check_time(ep.t, schema.sample_time, schema.time_tolerance, "t", loc)
+        check_finite(chans, names, loc)
+        check_time(ep.t, schema.sample_time, schema.time_tolerance, "t", loc)
 
     columns: dict[str, np.ndarray] = {
         "episode": np.repeat(np.array([ep.id for ep in episodes], dtype=object),

@@ -41,7 +41,7 @@ from hypermpc._io import atomic_write
 if TYPE_CHECKING:
     from hypermpc.models import DynamicsModel
 
-__all__ = ["DataError", "DatasetSchema", "find_schema_file", "SCHEMA_FILE_NAMES"]
+__all__ = ["DataError", "DataWarning", "DatasetSchema", "find_schema_file", "SCHEMA_FILE_NAMES"]
 
 SCHEMA_FILE_NAMES = ("schema.json", "schema.toml")
 """File names :func:`find_schema_file` looks for inside a dataset folder."""
@@ -52,6 +52,10 @@ _KIND_LABEL = {"states": "state", "controls": "control", "extras": "extra"}
 
 class DataError(ValueError):
     """A dataset or schema is malformed; the message says where and what to do."""
+
+
+class DataWarning(UserWarning):
+    """A dataset loads but holds values that are almost certainly wrong; says where and why."""
 
 
 def _check_mapping(name: str, value: Any, *, required: bool) -> dict[str, str]:

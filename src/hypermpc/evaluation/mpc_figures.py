@@ -61,7 +61,8 @@ def plot_closed_loop(path: Path, t: np.ndarray, trajectories: Mapping[str, Seque
 def plot_closed_loop_parameters(path: Path, t: np.ndarray, theta: np.ndarray,
                                 theta_const: np.ndarray, names: Sequence[str],
                                 shade: np.ndarray | None = None, shade_label: str = "",
-                                states: np.ndarray | None = None, title: str = "") -> Path:
+                                states: np.ndarray | None = None, title: str = "",
+                                state_label: str = "") -> Path:
     """The parameters a predictor gave the MPC during one closed-loop episode.
 
     Args:
@@ -71,6 +72,7 @@ def plot_closed_loop_parameters(path: Path, t: np.ndarray, theta: np.ndarray,
         names: parameter names.
         shade: ``[T]`` 0/1 flag shaded where 0 (e.g. gears out of contact).
         states: optional ``[T, n]``; column 0 is plotted on top (e.g. the angle).
+        state_label: its axis label.
     """
     extra = states is not None
     n = theta.shape[1] + extra
@@ -78,7 +80,7 @@ def plot_closed_loop_parameters(path: Path, t: np.ndarray, theta: np.ndarray,
     axes = axes[:, 0]
     if extra:
         axes[0].plot(t, states[:, 0], color="black", lw=1.2)
-        axes[0].set_ylabel("q [rad]")
+        axes[0].set_ylabel(state_label)
     for p, name in enumerate(names):
         ax = axes[p + extra]
         ax.plot(t, theta[:, p], lw=1.3, label="predicted")

@@ -21,16 +21,29 @@ def prediction_section(metrics: Mapping[str, PredictionMetrics]) -> dict:
     return out
 
 
+def _as_metrics(row) -> PredictionMetrics:
+    if isinstance(row, PredictionMetrics):
+        return row
+    return PredictionMetrics(**{k: row.get(k) for k in PredictionMetrics.__dataclass_fields__})
+
+
 def _fmt(value, spec: str = ".3f") -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "—"
     return format(value, spec)
 
 
-def prediction_table(metrics: Mapping[str, PredictionMetrics],
+def prediction_table(metrics: Mapping[str, PredictionMetrics | Mapping],
                      paper: Mapping[str, Mapping] | None = None, reference: str = "const_s"
                      ) -> str:
-    """Markdown table: our error ± std and improvement beside the paper's numbers."""
+    """Markdown table: our error ± std and improvement beside the paper's numbers.
+
+    Args:
+        metrics: row name -> metrics (or their ``results.json`` rows).
+        paper: the paper's ``error`` and ``improvement`` by row name.
+        reference: the model improvements are measured against (column title).
+    """
+    metrics = {n: _as_metrics(m) for n, m in metrics.items()}
     rmse_names = list(next(iter(metrics.values())).rmse) if metrics else []
     head = ["model", "error (ours)", "± std", f"improvement vs {reference} [%]", "median",
             "p90"]

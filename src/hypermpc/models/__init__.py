@@ -1,20 +1,20 @@
-"""Analytic dynamics models, each defined once for JAX and CasADi."""
+"""Analytic dynamics models, each defined once for JAX and CasADi, and their registry."""
 
 from hypermpc.models._base import DynamicsModel, Parameter, Variable
 from hypermpc.models.car import SINGLE_TRACK
 from hypermpc.models.pendulum import PENDULUM, PENDULUM_MPC
+from hypermpc.models.registry import (
+    MODELS,
+    ModelError,
+    get_model,
+    model_reference,
+    register_model,
+    resolve_model,
+)
 
-MODELS = {m.name: m for m in (PENDULUM, PENDULUM_MPC, SINGLE_TRACK)}
-"""Built-in models by name."""
-
-
-def get_model(name: str) -> DynamicsModel:
-    """Look up a built-in model by name, with a helpful error."""
-    try:
-        return MODELS[name]
-    except KeyError:
-        raise KeyError(f"unknown model {name!r}; built-in models are {sorted(MODELS)}") from None
-
+for _model in (PENDULUM, PENDULUM_MPC, SINGLE_TRACK):
+    register_model(_model)
 
 __all__ = ["DynamicsModel", "Parameter", "Variable", "PENDULUM", "PENDULUM_MPC", "SINGLE_TRACK",
-           "MODELS", "get_model"]
+           "MODELS", "ModelError", "get_model", "register_model", "resolve_model",
+           "model_reference"]

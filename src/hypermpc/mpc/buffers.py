@@ -16,6 +16,16 @@ import numpy as np
 __all__ = ["HistoryBuffer", "planned_controls"]
 
 
+def check_finite(name: str, values: np.ndarray) -> None:
+    """Raise a ValueError naming ``name`` and its values if any of them is NaN or inf.
+
+    A NaN in the history would only surface at the next step, as a NaN θ from the predictor.
+    """
+    if not np.isfinite(values).all():
+        raise ValueError(f"{name} contains NaN or inf: {values.tolist()}; the history needs "
+                         "finite measurements, check the sensor or simulator output")
+
+
 class HistoryBuffer:
     """The last ``length`` states and controls, oldest first.
 
@@ -24,23 +34,33 @@ class HistoryBuffer:
         initial_state: ``[nx]`` state the buffer is pre-filled with (the system is assumed
             at rest there before the first step).
         nu: number of controls; the pre-filled controls are zero.
+
+    Raises:
+        ValueError: ``length`` < 1 or NaN/inf in ``initial_state``.
     """
 
     def __init__(self, length: int, initial_state: np.ndarray, nu: int):
         if length < 1:
             raise ValueError(f"history length must be >= 1, got {length}")
         initial_state = np.asarray(initial_state, dtype=float).reshape(-1)
+        check_finite("initial_state", initial_state)
         self._states = np.tile(initial_state, (length, 1))
         self._controls = np.zeros((length, nu))
 
     def push(self, state: np.ndarray, control: np.ndarray) -> None:
-        """Record that ``control`` was applied from ``state`` (call after each step)."""
+        """Record that ``control`` was applied from ``state`` (call after each step).
+
+        Raises:
+            ValueError: a wrong shape, or NaN/inf in ``state`` or ``control``.
+        """
         state = np.asarray(state, dtype=float).reshape(-1)
         control = np.asarray(control, dtype=float).reshape(-1)
         if state.shape != self._states.shape[1:] or control.shape != self._controls.shape[1:]:
             raise ValueError(
                 f"push expects a state of shape {self._states.shape[1:]} and a control of "
                 f"shape {self._controls.shape[1:]}, got {state.shape} and {control.shape}")
+        check_finite("state", state)
+        check_finite("control", control)
         self._states = np.concatenate([self._states[1:], state[None]])
         self._controls = np.concatenate([self._controls[1:], control[None]])
 

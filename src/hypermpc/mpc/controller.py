@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hypermpc.mpc.buffers import HistoryBuffer, planned_controls
+from hypermpc.mpc.buffers import HistoryBuffer, check_finite, planned_controls
 from hypermpc.mpc.solver import MPCSolver, Plan, SolveStatus
 
 __all__ = ["HyperMPC", "PredictorParameters", "StepInfo", "ParameterSource"]
@@ -120,7 +120,11 @@ class HyperMPC:
 
         The history is pre-filled with ``state`` and zero controls (the system at rest
         there), and the solver forgets its previous plan.
+
+        Raises:
+            ValueError: NaN or inf in ``state``.
         """
+        check_finite("state", np.asarray(state, dtype=float))
         self.buffer = HistoryBuffer(self.history_length, state, self.nu)
         self.solver.reset()
 
@@ -147,7 +151,12 @@ class HyperMPC:
         return plan, StepInfo(theta, status, status.solve_time_s, inference)
 
     def observe(self, state, control) -> None:
-        """Record that ``control`` was applied from ``state`` (after each step)."""
+        """Record that ``control`` was applied from ``state`` (after each step).
+
+        Raises:
+            RuntimeError: before :meth:`reset`.
+            ValueError: a wrong shape, or NaN/inf in ``state`` or ``control``.
+        """
         if self.buffer is None:
             raise RuntimeError("call reset(state) before observe")
         self.buffer.push(state, control)

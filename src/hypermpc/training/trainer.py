@@ -7,7 +7,6 @@ paper's metric, no regulariser, no noise) selects the best epoch.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable
@@ -19,11 +18,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hypermpc._io import atomic_write_json
 from hypermpc.data import Windows
 from hypermpc.predictors import Predictor, PredictorSpec
 from hypermpc.predictors.specs import float_dtype
-from hypermpc.training import checkpoint as ckpt
+from hypermpc.training.checkpoint import (
+    BEST_FILE,
+    RESUME_FILE,
+    CheckpointError,
+    ResumeState,
+    RunHistory,
+    save_weights,
+)
+from hypermpc.training.config import TrainConfig
 from hypermpc.training.core import (
     Batch,
     make_eval_fn,
@@ -32,46 +38,10 @@ from hypermpc.training.core import (
     parameter_basis,
     partition,
 )
+from hypermpc.training.run_config import RunConfig
 
 __all__ = ["TrainConfig", "TrainResult", "TrainingDiverged", "to_batch", "fit",
            "evaluate_windows"]
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Optimisation settings shared by every predictor of a preset.
-
-    Attributes:
-        epochs: passes over the training windows.
-        lr: AdamW learning rate (paper: 5e-4).
-        weight_decay: AdamW decoupled weight decay on weight matrices.
-        clip: gradient clipping threshold (reference code: global norm 5e-4).
-        clip_mode: ``"global_norm"`` (default), ``"value"`` (as the paper words it), ``"none"``.
-        steps_per_epoch: cap on mini-batches per epoch (None: all windows).
-        val_batch: windows per validation batch.
-        lr_schedule: ``"constant"`` (the paper) or ``"cosine"`` decay over all steps.
-        seed: seed of initialisation, shuffling and noise.
-        time_budget_s: stop after the epoch that exceeds this wall time (None: no limit).
-    """
-
-    epochs: int
-    lr: float = 5e-4
-    weight_decay: float = 0.01
-    clip: float = 5e-4
-    clip_mode: str = "global_norm"
-    steps_per_epoch: int | None = None
-    val_batch: int = 256
-    lr_schedule: str = "constant"
-    seed: int = 0
-    time_budget_s: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.epochs < 1:
-            raise ValueError(f"epochs must be >= 1, got {self.epochs}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be > 0, got {self.lr}")
-        if self.clip_mode not in ("global_norm", "value", "none"):
-            raise ValueError(f"clip_mode must be global_norm, value or none, got {self.clip_mode}")
 
 
 class TrainingDiverged(RuntimeError):
@@ -80,14 +50,31 @@ class TrainingDiverged(RuntimeError):
 
 @dataclass
 class TrainResult:
-    """Outcome of :func:`fit`."""
+    """Outcome of :func:`fit`.
+
+    Attributes:
+        predictor: the module with the validation-selected weights.
+        best_epoch: their epoch (−1: no epoch improved on the initial weights).
+        best_val_error: their validation error.
+        history: per-epoch records.
+        status: ``completed``, ``interrupted`` or ``diverged`` (see
+            :mod:`hypermpc.training.checkpoint`).
+        reason: why it stopped early (empty when completed).
+        train_seconds: wall time of this call.
+    """
 
     predictor: Predictor
     best_epoch: int
     best_val_error: float
     history: list[dict] = field(default_factory=list)
-    stopped: str = "completed"
+    status: str = "completed"
+    reason: str = ""
     train_seconds: float = 0.0
+
+    @property
+    def description(self) -> str:
+        """``completed`` or ``<status>: <reason>``."""
+        return self.status if not self.reason else f"{self.status}: {self.reason}"
 
 
 def to_batch(windows: Windows, dtype=jnp.float32) -> Batch:
@@ -122,10 +109,16 @@ def evaluate_windows(predictor: Predictor, data: Batch, *, dt: float, weights: n
 
 def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: Windows,
         val: Windows, *, dt: float, weights: np.ndarray, run_dir: str | Path | None = None,
-        run_config: dict | None = None, resume: bool = False,
+        run_config: RunConfig | None = None, resume: bool = False,
         progress: Callable | None = None, on_epoch: Callable[[dict], None] | None = None
         ) -> TrainResult:
     """Train ``predictor`` and return the epoch with the lowest validation error.
+
+    After every epoch the run directory gets (in this order) ``best.eqx`` if the epoch
+    improved, ``history.json`` and ``resume.eqx``; a run killed at any point and resumed
+    repeats the epochs after its last ``resume.eqx`` exactly (the shuffling generator's
+    state and the PRNG key are part of it), so it ends bit for bit where the uninterrupted
+    run would have.
 
     Args:
         predictor: the initial module (from :func:`hypermpc.predictors.build_predictor`).
@@ -135,7 +128,7 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
         dt: sample time (s).
         weights: ``[nx]`` state weights of the loss.
         run_dir: where to write checkpoints (None: nothing is written).
-        run_config: the JSON config stored beside the weights (see ``checkpoint``).
+        run_config: the configuration stored beside the weights.
         resume: continue from ``run_dir/resume.eqx`` if it exists.
         progress: ``progress(total_steps)`` returning an object with ``update(n)``,
             ``set_postfix(**kw)`` and ``close()`` (e.g. ``tqdm``), or None.
@@ -145,6 +138,7 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
     Raises:
         TrainingDiverged: if the training loss is NaN/inf; the best checkpoint is kept in
             ``run_dir`` and the exception carries the :class:`TrainResult` so far.
+        KeyboardInterrupt: passed on after the run is marked ``interrupted``.
     """
     run_dir = Path(run_dir) if run_dir is not None else None
     horizon = train.states.shape[1]
@@ -171,21 +165,42 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
     rng = np.random.default_rng(config.seed)
     best_params, best_val, best_epoch, start_epoch = params, math.inf, -1, 0
     history: list[dict] = []
-    if resume and run_dir is not None and (run_dir / ckpt.RESUME_FILE).exists():
-        state = ckpt.load_weights(run_dir / ckpt.RESUME_FILE,
-                                  (params, opt_state, best_params, key))
-        params, opt_state, best_params, key = state
-        meta = _read_history(run_dir)
-        history = meta["history"]
-        best_val, best_epoch = meta["best_val_error"], meta["best_epoch"]
-        start_epoch = len(history)
-        rng = np.random.default_rng([config.seed, start_epoch])
+    if resume and run_dir is not None and (run_dir / RESUME_FILE).exists():
+        state = ResumeState.load(run_dir, ResumeState(params, opt_state, best_params, key, 0,
+                                                      -1, math.inf, rng.bit_generator.state))
+        params, opt_state, best_params, key = (state.params, state.opt_state,
+                                               state.best_params, state.key)
+        best_val, best_epoch, start_epoch = state.best_val, state.best_epoch, state.epochs_done
+        rng.bit_generator.state = state.rng_state
+        # history.json is written before resume.eqx: it may hold one epoch more, which is
+        # repeated now
+        history = RunHistory.read(run_dir).history[:start_epoch]
+        if len(history) != start_epoch:
+            raise CheckpointError(f"{run_dir}: resume.eqx is at epoch {start_epoch} but "
+                                  f"history.json has {len(history)} epochs; the run directory "
+                                  "was changed by hand — retrain it")
     if run_dir is not None and run_config is not None:
-        ckpt.write_config(run_dir, run_config)
+        run_config.write(run_dir)
+
+    initial_val = None
+    if resume and run_dir is not None and start_epoch > 0:
+        initial_val = RunHistory.read(run_dir).initial_val_error
+    elif run_dir is not None:  # for the record only: selection never returns these weights
+        err, _, _ = evaluate_windows(predictor, val_data, dt=dt, weights=weights,
+                                     batch_size=config.val_batch, eval_fn=eval_fn)
+        initial_val = float(np.mean(err)) if np.isfinite(np.mean(err)) else None
+
+    def record(status: str, reason: str = "") -> None:
+        if run_dir is not None:
+            RunHistory(status, config.epochs, reason, best_epoch,
+                       best_val if math.isfinite(best_val) else None, initial_val,
+                       history).write(run_dir)
 
     bar = progress(steps * (config.epochs - start_epoch)) if progress else None
     t0 = time.perf_counter()
-    stopped = "completed"
+    status, reason = "completed", ""
+    if start_epoch < config.epochs:
+        record("running")
     try:
         for epoch in range(start_epoch, config.epochs):
             order = rng.permutation(n_train)[: steps * batch_size].reshape(steps, batch_size)
@@ -197,63 +212,56 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
                 loss = float(metrics["loss"])
                 losses.append(loss)
                 if not math.isfinite(loss):
-                    stopped = f"diverged at epoch {epoch}, step {b} (loss {loss})"
+                    status, reason = "diverged", (f"loss {loss} at epoch {epoch}, step {b}")
                     break
                 if bar is not None:
                     bar.update(1)
                     if b % 10 == 0:
                         bar.set_postfix(epoch=epoch, loss=f"{loss:.4g}",
                                         best_val=f"{best_val:.4g}", refresh=False)
-            if stopped != "completed":
+            if status != "completed":
                 break
             current = eqx.combine(params, static)
             val_err, _, _ = evaluate_windows(current, val_data, dt=dt, weights=weights,
                                              batch_size=config.val_batch, eval_fn=eval_fn)
             val_error = float(np.mean(val_err))
-            record = {"epoch": epoch, "train_loss": float(np.mean(losses)),
-                      "val_error": val_error, "elapsed_s": time.perf_counter() - t0}
-            history.append(record)
+            history.append({"epoch": epoch, "train_loss": float(np.mean(losses)),
+                            "val_error": val_error, "elapsed_s": time.perf_counter() - t0})
             if math.isfinite(val_error) and val_error < best_val:
                 best_val, best_epoch, best_params = val_error, epoch, params
                 if run_dir is not None:
-                    ckpt.save_weights(run_dir / ckpt.BEST_FILE, eqx.combine(best_params, static))
+                    save_weights(run_dir / BEST_FILE, eqx.combine(best_params, static))
             if on_epoch is not None:
-                on_epoch({**record, "best_val_error": best_val, "epochs": config.epochs})
+                on_epoch({**history[-1], "best_val_error": best_val, "epochs": config.epochs})
             if run_dir is not None:
-                ckpt.save_weights(run_dir / ckpt.RESUME_FILE,
-                                  (params, opt_state, best_params, key))
-                _write_history(run_dir, history, best_val, best_epoch, stopped)
-            if config.time_budget_s is not None and \
+                record("running" if epoch + 1 < config.epochs else "completed")
+                ResumeState(params, opt_state, best_params, key, epoch + 1, best_epoch,
+                            best_val, rng.bit_generator.state).save(run_dir)
+            if config.time_budget_s is not None and epoch + 1 < config.epochs and \
                     time.perf_counter() - t0 > config.time_budget_s:
-                stopped = f"time budget of {config.time_budget_s:.0f} s reached after epoch {epoch}"
+                status, reason = "interrupted", (f"time budget of {config.time_budget_s:.0f} s "
+                                                 f"reached after epoch {epoch}")
                 break
+    except BaseException as exc:
+        record("interrupted", f"{type(exc).__name__} during epoch {len(history)}")
+        raise
     finally:
         if bar is not None:
             bar.close()
     if best_epoch < 0:  # diverged before the first validation: keep the initial weights
-        best_params = params if stopped == "completed" else partition(predictor)[0]
+        best_params = params if status == "completed" else partition(predictor)[0]
         if run_dir is not None:
-            ckpt.save_weights(run_dir / ckpt.BEST_FILE, eqx.combine(best_params, static))
-    if run_dir is not None:
-        _write_history(run_dir, history, best_val, best_epoch, stopped)
+            save_weights(run_dir / BEST_FILE, eqx.combine(best_params, static))
+    record(status, reason)
     result = TrainResult(eqx.combine(best_params, static), best_epoch, best_val, history,
-                         stopped, time.perf_counter() - t0)
-    if stopped.startswith("diverged"):
+                         status, reason, time.perf_counter() - t0)
+    if status == "diverged":
         err = TrainingDiverged(
-            f"training of {spec.name!r} stopped: the loss {stopped}. The best checkpoint "
+            f"training of {spec.name!r} diverged: {reason}. The best checkpoint "
             f"(epoch {best_epoch}, validation error {best_val:.4g}) is kept"
             + (f" in {run_dir}" if run_dir else "")
-            + ". Try a smaller learning rate (--lr) or a tighter gradient clip.")
+            + ". Try a smaller learning rate or a tighter gradient clip (preset settings), "
+            "or check the data for implausible values.")
         err.result = result
         raise err
     return result
-
-
-def _write_history(run_dir: Path, history, best_val, best_epoch, stopped) -> None:
-    atomic_write_json(run_dir / ckpt.HISTORY_FILE, {
-        "best_epoch": best_epoch, "best_val_error": best_val, "stopped": stopped,
-        "history": history})
-
-
-def _read_history(run_dir: Path) -> dict:
-    return json.loads((run_dir / ckpt.HISTORY_FILE).read_text())

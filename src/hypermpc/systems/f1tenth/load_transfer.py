@@ -15,12 +15,15 @@ logs and the trained runs.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.signal import savgol_filter
 
-from hypermpc.models.car import GRAVITY, MASS, WHEELBASE
+from hypermpc.evaluation.figures import plot_load_transfer
+from hypermpc.models.car import GRAVITY, MASS, WHEELBASE, front_normal_force
 
 __all__ = [
     "SAVGOL_WINDOW",
@@ -31,7 +34,17 @@ __all__ = [
     "fit_cg_height",
     "series_by_absolute_time",
     "pearson",
+    "analyse",
+    "load_transfer_figure",
+    "CG_HEIGHT_PLAUSIBLE",
+    "CG_HEIGHT_REFERENCE",
 ]
+
+CG_HEIGHT_PLAUSIBLE = (0.01, 0.15)
+"""Range [m] of centre-of-gravity heights we call plausible for a 1/8-scale car."""
+CG_HEIGHT_REFERENCE = 0.05
+"""An assumed, typical CG height [m] of the car: only the size of the physical load transfer
+drawn for reference in the figure and compared with the fitted one (not a measurement)."""
 
 SAVGOL_WINDOW = 41
 """Savitzky–Golay window for ``v̇_x`` [samples]: 0.41 s at 100 Hz. With order 3 its
@@ -179,3 +192,97 @@ def pearson(a: np.ndarray, b: np.ndarray) -> float:
     if a.size < 2 or np.std(a) == 0 or np.std(b) == 0:
         return float("nan")
     return float(np.corrcoef(a, b)[0, 1])
+
+
+def analyse(result: dict, a_x_runs: list[np.ndarray], a_x_windows: np.ndarray,
+                   l_r_const_l: float, stride: int, n_reg: float) -> dict:
+    """HyperPM's front load ``m g l_r(t)/L`` against the physical load transfer.
+
+    θ is taken at each window's horizon samples (``theta_half[:, 2k]`` = sample ``k``) and
+    compared with the logged ``a_x`` at the same absolute samples of the run. A time series
+    per run is assembled two ways (:func:`series_by_absolute_time`): ``freshest`` — each
+    sample from the latest window covering it (lead 0 … stride − 1, the forecast an MPC
+    uses in its first stages; the primary numbers) — and ``all_leads`` — the mean of every
+    window's forecast of that sample (lead 0 … H − 1).
+
+    ``h_cg`` is fitted on the pooled ``freshest`` series of all test runs with
+    ``l_r,const`` = HyperPM's own θ_const (the static value its l_r(t) varies around; it
+    is trained, so it drifts from ``const_l``'s, whose F_zf is the flat reference line).
+
+    ``reference_penalty``: what an l_r modulation of the physical size (CG height
+    :data:`CG_HEIGHT_REFERENCE`; ``Δ_lr = −h a_x / (g l_r)`` since F_zf ∝ l_r) would add to
+    the training loss through the L1 term ``n_reg · mean |Δ|`` (mean over all P parameters).
+    """
+    model = result["predictor"].model
+    i_lr = model.parameter_index("l_r")
+    windows = result["windows"]
+    theta = result["theta_half"][:, ::2]  # [N, H, P] at the state samples
+    theta_const = np.asarray(result["predictor"].theta_const, dtype=float)
+    l_r = theta[..., i_lr]
+    l_r_static = float(theta_const[i_lr])
+    series = {}
+    for mode, max_lead in (("freshest", stride), ("all_leads", None)):
+        runs = []
+        for e in range(len(a_x_runs)):
+            mask = windows.episode == e
+            if not mask.any():
+                continue
+            samples, l_r_series = series_by_absolute_time(l_r[mask], windows.start[mask],
+                                                          max_lead)
+            runs.append({"run": e, "samples": samples, "l_r": l_r_series,
+                         "f_zf": front_normal_force(l_r_series),
+                         "a_x": a_x_runs[e][samples]})
+        series[mode] = runs
+    pooled = {mode: (np.concatenate([r["f_zf"] for r in runs]),
+                     np.concatenate([r["a_x"] for r in runs])) for mode, runs in series.items()}
+    fit = fit_cg_height(*pooled["freshest"], l_r_static)
+    sign = math.copysign(1.0, fit.h_cg) if fit.h_cg != 0 else float("nan")
+    f_zf_windows = front_normal_force(l_r)
+    lead_corr = np.array([pearson(f_zf_windows[:, k], -a_x_windows[:, k])
+                          for k in range(l_r.shape[1])])
+    variation = np.std(theta / theta_const, axis=(0, 1))
+    top = np.argsort(-variation)[:6]
+    a_x_fresh = pooled["freshest"][1]
+    delta_reference = np.abs(CG_HEIGHT_REFERENCE * a_x_fresh / (GRAVITY * l_r_static))
+    return {
+        "l_r_const_l": l_r_const_l,
+        "f_zf_const_l": float(front_normal_force(l_r_const_l)),
+        "l_r_static": l_r_static,
+        "l_r_predicted": {"mean": float(l_r.mean()), "std": float(l_r.std()),
+                          "min": float(l_r.min()), "max": float(l_r.max())},
+        "h_cg_m": fit.h_cg,
+        "h_cg_plausible": bool(CG_HEIGHT_PLAUSIBLE[0] <= fit.h_cg <= CG_HEIGHT_PLAUSIBLE[1]),
+        "h_cg_free_m": fit.h_cg_free, "l_r_static_free_m": fit.l_r_static_free,
+        "rms_residual_n": fit.rms_residual, "n_samples": fit.n_samples,
+        "h_cg_reference_m": CG_HEIGHT_REFERENCE,
+        "fraction_of_reference_load_transfer": fit.h_cg / CG_HEIGHT_REFERENCE,
+        # corr(F_hpm, F_phys(h_cg)) = sign(h_cg) · corr(F_hpm, −a_x): F_phys is affine in a_x
+        "pearson": {mode: sign * pearson(f, -a) for mode, (f, a) in pooled.items()},
+        "pearson_vs_minus_a_x": {mode: pearson(f, -a) for mode, (f, a) in pooled.items()},
+        "pearson_per_run": [pearson(r["f_zf"], -r["a_x"]) for r in series["freshest"]],
+        "pearson_by_lead": lead_corr.tolist(),
+        "std_f_zf_hyperpm_n": float(np.std(pooled["freshest"][0])),
+        "std_f_zf_physical_reference_n": float(np.std(physical_front_normal_force(
+            l_r_static, a_x_fresh, CG_HEIGHT_REFERENCE))),
+        "std_a_x": float(np.std(a_x_fresh)),
+        "parameter_variation": {model.parameter_names[i]: float(variation[i]) for i in top},
+        "reference_mean_abs_delta_l_r": float(delta_reference.mean()),
+        "reference_penalty": float(n_reg * delta_reference.mean() / model.n_params),
+        "_series": series["freshest"],
+    }
+
+
+def load_transfer_figure(path: Path, lt: dict, run_labels: list[str], dt: float) -> Path:
+    """HyperPM's F_zf over whole test runs against the physical load transfer."""
+    runs = [{"t": r["samples"] * dt, "hyperpm": r["f_zf"],
+             "physical": physical_front_normal_force(lt["l_r_static"], r["a_x"], lt["h_cg_m"]),
+             "reference": physical_front_normal_force(lt["l_r_static"], r["a_x"],
+                                                      lt["h_cg_reference_m"])}
+            for r in lt["_series"]]
+    return plot_load_transfer(
+        path, runs, lt["f_zf_const_l"], run_labels,
+        {"physical": f"physical, fitted h_cg = {lt['h_cg_m']:.4f} m",
+         "reference": f"physical, assumed h_cg = {lt['h_cg_reference_m']:.2f} m",
+         "hyperpm": "HyperPM: m g l_r(t) / L (freshest forecast, lead 0–4)",
+         "constant": "constant model (const_l)"},
+        np.asarray(lt["pearson_by_lead"]), dt)

@@ -1,5 +1,7 @@
-"""Pendulum with gear backlash: MuJoCo simulator and dataset generator (reference §3.1–3.2)."""
+"""Pendulum with gear backlash: MuJoCo simulator, datasets, swing-up task, declaration."""
 
-from hypermpc.systems.pendulum.sim import PendulumSimulator, build_pendulum_xml, generate_episodes
+from hypermpc.systems.pendulum.data import generate_episodes, generate_pendulum_data
+from hypermpc.systems.pendulum.sim import PendulumPlant, PendulumSimulator, build_pendulum_xml
 
-__all__ = ["PendulumSimulator", "build_pendulum_xml", "generate_episodes"]
+__all__ = ["PendulumSimulator", "PendulumPlant", "build_pendulum_xml", "generate_episodes",
+           "generate_pendulum_data"]

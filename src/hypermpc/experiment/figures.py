@@ -1,0 +1,95 @@
+"""Figures every system gets: test-window rollouts and closed-loop trajectories."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hypermpc.evaluation.figures import plot_parameter_trajectories, plot_rollouts
+from hypermpc.evaluation.mpc_figures import plot_closed_loop, plot_closed_loop_parameters
+from hypermpc.experiment.system import ClosedLoop
+
+__all__ = ["pick_windows", "rollout_figure", "parameter_figure", "closed_loop_figures"]
+
+
+def pick_windows(score: np.ndarray, episodes: np.ndarray, count: int) -> list[int]:
+    """The ``count`` windows with the lowest ``score``, at most one per episode, best first.
+
+    Systems choose the test windows they plot by a rule on the data (never on a model's
+    error) expressed as this score.
+    """
+    chosen, used = [], set()
+    for index in np.argsort(score, kind="stable"):
+        if episodes[index] not in used:
+            chosen.append(int(index))
+            used.add(episodes[index])
+        if len(chosen) == count:
+            break
+    return chosen
+
+
+def rollout_figure(ctx, chosen: list[int], labels: list[str], margin: float) -> Path:
+    """Every table model's rollout on the chosen test windows, beside the truth.
+
+    Angles are drawn relative to the window's first sample (a spinning pendulum reaches
+    tens of radians); each state's y range is the truth's ± 50 % ± ``margin``, so a
+    diverging baseline does not hide the others.
+    """
+    results = {n: ctx.evaluations[n] for n in ctx.system.table if n in ctx.evaluations}
+    windows = next(iter(results.values()))["windows"]
+    model = ctx.system.model
+    angle = np.array([v.angle for v in model.states], dtype=float)
+    offset = windows.states[chosen][:, :1, :] * angle
+    truth = windows.states[chosen] - offset
+    predictions = {n: r["predicted"][chosen] - offset for n, r in results.items()}
+    span = [(truth[..., s].min(), truth[..., s].max()) for s in range(truth.shape[2])]
+    ylims = [(lo - 0.5 * (hi - lo) - margin, hi + 0.5 * (hi - lo) + margin) for lo, hi in span]
+    names = [f"{v.name} − {v.name}(0) [{v.unit}]" if v.angle else f"{v.name} [{v.unit}]"
+             for v in model.states]
+    t = np.arange(windows.horizon) * ctx.dataset.schema.sample_time
+    return plot_rollouts(ctx.fig_dir / "prediction_rollouts.png", t, truth, predictions, names,
+                         labels, ylims)
+
+
+def parameter_figure(ctx, name: str, filename: str, chosen: list[int], labels: list[str],
+                     signal: np.ndarray, signal_label: str, **options) -> Path:
+    """Predictor ``name``'s θ over the chosen test windows above a signal of the data
+    (``options``: those of :func:`~hypermpc.evaluation.figures.plot_parameter_trajectories`).
+    """
+    result = ctx.evaluations[name]
+    t = np.arange(result["windows"].horizon) * ctx.dataset.schema.sample_time
+    return plot_parameter_trajectories(
+        ctx.fig_dir / filename, t, result["theta_half"][chosen][:, ::2],
+        ctx.system.model.parameter_names, signal, signal_label,
+        np.asarray(result["predictor"].theta_const), labels, **options)
+
+
+def closed_loop_figures(fig_dir: Path, decl: ClosedLoop, task, results: dict) -> list[Path]:
+    """Trajectories of every controller from the same initial conditions, and the θ one
+    predictor gave the MPC during its first successful episode."""
+    spec = decl.figure
+    names = list(results)
+    episodes = {n: results[n]["episodes"][:spec.n_show] for n in names}
+    first = episodes[names[0]]
+    t = np.arange(first[0].states.shape[0]) * task.period
+    labels = []
+    for k, episode in enumerate(first):
+        detail = task.describe_initial(episode.x0)
+        labels.append(f"episode {k}" + (f" ({detail})" if detail else ""))
+    paths = [plot_closed_loop(fig_dir / f"mpc_{decl.name}.png", t,
+                              {n: [e.states for e in episodes[n]] for n in names},
+                              spec.channels, labels, target=spec.target,
+                              target_period=spec.target_period)]
+    if spec.parameters_of in results:
+        result = results[spec.parameters_of]
+        k = next((i for i, e in enumerate(result["episodes"]) if e.success), 0)
+        episode = result["episodes"][k]
+        shade = None if spec.shade is None else episode.hidden[spec.shade][:-1]
+        paths.append(plot_closed_loop_parameters(
+            fig_dir / f"mpc_{spec.parameters_of}_parameters.png", t[:-1], episode.theta,
+            result["theta_const"], task.model.parameter_names, shade=shade,
+            shade_label=spec.shade_label, states=episode.states[:-1],
+            state_label=spec.channels[0][1],
+            title=f"{spec.parameters_of}'s θ for the first MPC interval during episode {k}"))
+    return paths

@@ -1,0 +1,318 @@
+"""Data → split → windows → train → evaluate, for any system; files and checks at this edge.
+
+Run directories have a contract here: a command holds a lock on the folder it writes; an
+existing run is continued only with ``resume`` (and only with the same configuration) and
+replaced only with ``overwrite``; a run records the fingerprint of its data, and
+evaluation on other data is refused (or, when allowed, warned about).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from hypermpc._env import environment
+from hypermpc._io import LOCK_FILE, FolderLock
+from hypermpc.data import DataError, Dataset, Windows, load_dataset, make_windows, split_episodes
+from hypermpc.data.fingerprint import episodes_digest, fingerprint
+from hypermpc.evaluation.metrics import prediction_metrics
+from hypermpc.experiment.registry import system_of
+from hypermpc.experiment.system import Preset, System
+from hypermpc.predictors import HistoryNormaliser, build_predictor
+from hypermpc.predictors.specs import float_dtype
+from hypermpc.training.checkpoint import (
+    BEST_FILE,
+    HISTORY_FILE,
+    RESUME_FILE,
+    CheckpointError,
+    RunHistory,
+    load_run,
+)
+from hypermpc.training.run_config import CONFIG_FILE, NormaliserConfig, RunConfig
+from hypermpc.training.trainer import TrainResult, evaluate_windows, fit, to_batch
+
+__all__ = ["load_system_data", "split_windows", "train_run", "evaluate_runs", "RunExists",
+           "OtherDataWarning", "TrainOutcome"]
+
+RUN_FILES = (CONFIG_FILE, BEST_FILE, HISTORY_FILE, RESUME_FILE)
+_REUSE_KEYS = ("system", "model", "model_signature", "preset", "predictor", "normaliser",
+               "history", "horizon", "stride_test", "sample_time", "theta_init", "train",
+               "state_weights", "split", "data")
+"""What must be equal for ``reuse`` to keep a completed run (not paths or versions)."""
+_RESUME_KEYS = tuple(k for k in _REUSE_KEYS if k != "train")
+
+
+class RunExists(CheckpointError):
+    """The output folder holds a run (or other files) the command would replace."""
+
+
+class OtherDataWarning(UserWarning):
+    """Runs evaluated on other data than they were trained on (``allow_other_data``)."""
+
+
+def load_system_data(system: System, data_path: str | Path, preset: Preset,
+                     min_length: int | None = None) -> tuple[Dataset, dict[str, list[str]]]:
+    """Load a dataset for ``system`` and split it by episode.
+
+    The system's fixed split is used when it has one; otherwise 70/20/10 by episode with
+    the preset's ``split_seed``.
+
+    Raises:
+        DataError: if the data cannot be loaded or lack episodes of the fixed split.
+    """
+    min_length = preset.history + preset.horizon if min_length is None else min_length
+    if system.data.load is not None:
+        dataset = system.data.load(data_path, min_length)
+    else:
+        dataset = load_dataset(data_path, system.model, min_length=min_length)
+    fixed = system.data.fixed_split
+    if fixed is not None:
+        missing = sorted({i for ids in fixed.values() for i in ids} - set(dataset.ids))
+        if missing:
+            raise DataError(f"{data_path}: the fixed {system.name} split needs episodes "
+                            f"{missing}, which are not in the data")
+        return dataset, {k: list(v) for k, v in fixed.items()}
+    train, val, test = split_episodes(dataset.ids, seed=preset.split_seed)
+    return dataset, {"train": train, "val": val, "test": test}
+
+
+def split_windows(dataset: Dataset, ids, preset: Preset, split: str) -> Windows:
+    return make_windows(dataset.subset(list(ids)), preset.history, preset.horizon,
+                        preset.stride(split))
+
+
+@dataclass(frozen=True)
+class TrainOutcome:
+    """What :func:`train_run` did: trained (``result``) or kept a completed run."""
+
+    name: str
+    status: str
+    best_val_error: float
+    best_epoch: int
+    reused: bool = False
+    result: TrainResult | None = None
+
+
+def _theta_init(init_run, model) -> np.ndarray | None:
+    if init_run is None:
+        return None
+    predictor, config = load_run(init_run)
+    if config.model != model.name:
+        raise CheckpointError(f"--init {init_run}: it is a run of the model {config.model!r}, "
+                              f"not {model.name!r}; initialise from a run of the same system")
+    return np.asarray(predictor.theta_const, dtype=float)
+
+
+def _prepare_folder(run_dir: Path, config: RunConfig, resume: bool, overwrite: bool,
+                    reuse: bool) -> str:
+    """``fresh``, ``resume`` or ``reuse`` for this run directory, or an error saying why not."""
+    entries = [p for p in run_dir.iterdir() if p.name != LOCK_FILE] if run_dir.exists() else []
+    if not entries:
+        return "fresh"
+    if not (run_dir / CONFIG_FILE).exists():
+        raise RunExists(f"{run_dir} is not empty and not a hypermpc run directory; choose "
+                        "another --out")
+    try:
+        stored = RunConfig.read(run_dir)
+        # killed before its first epoch was recorded: nothing to keep but the configuration
+        status = (RunHistory.status_of(run_dir) if (run_dir / HISTORY_FILE).exists()
+                  else "interrupted")
+    except CheckpointError as exc:
+        if overwrite:
+            return _clear(run_dir)
+        raise RunExists(f"{exc}. Pass --overwrite to replace it.") from None
+    if reuse and status == "completed" and (run_dir / BEST_FILE).exists() and \
+            not stored.differences(config, _REUSE_KEYS):
+        return "reuse"
+    if overwrite or reuse:
+        return _clear(run_dir)
+    if not resume:
+        raise RunExists(f"{run_dir} already holds a {status} run of {stored.name!r}; pass "
+                        "--resume to continue it or --overwrite to replace it")
+    differ = stored.differences(config, _RESUME_KEYS)
+    if stored.train.epochs > config.train.epochs:
+        differ.append(f"train.epochs: {stored.train.epochs} → {config.train.epochs} (fewer)")
+    rest = replace(stored.train, epochs=config.train.epochs)
+    if rest != config.train:
+        differ += RunConfig.differences(replace(stored, train=rest), config, ("train",))
+    if differ:
+        raise RunExists(f"{run_dir}: --resume with another configuration than the stored "
+                        "run's:\n  " + "\n  ".join(differ)
+                        + "\nresume with the same settings (only more --epochs), or pass "
+                        "--overwrite to start again")
+    _remove_temporary_files(run_dir)
+    return "resume"
+
+
+def _remove_temporary_files(run_dir: Path) -> None:
+    """Temporary files of atomic writes a killed process left (never renamed into place)."""
+    for name in RUN_FILES:
+        for tmp in run_dir.glob(f".{name}.*.tmp"):
+            tmp.unlink()
+
+
+def _clear(run_dir: Path) -> str:
+    for name in RUN_FILES:
+        (run_dir / name).unlink(missing_ok=True)
+    _remove_temporary_files(run_dir)
+    leftover = [p.name for p in run_dir.iterdir() if p.name != LOCK_FILE]
+    if leftover:
+        raise RunExists(f"{run_dir} holds other files {leftover[:5]}; it was not replaced")
+    return "fresh"
+
+
+def train_run(system: System, predictor_name: str, data_path: str | Path,
+              run_dir: str | Path, *, preset_name: str = "quick", epochs: int | None = None,
+              seed: int = 0, init_run: str | Path | None = None, resume: bool = False,
+              overwrite: bool = False, reuse: bool = False, progress=None, on_epoch=None
+              ) -> TrainOutcome:
+    """Train one predictor on a dataset into ``run_dir`` (holding its lock meanwhile).
+
+    Args:
+        system: the system.
+        predictor_name: a name of the preset (SPEC §4 or a variant the system declares).
+        data_path: dataset folder, schema file or the system's log file.
+        run_dir: output run directory.
+        preset_name: the system's preset.
+        epochs: override the preset's number of epochs.
+        seed: training seed.
+        init_run: run directory whose θ initialises this predictor (normally ``const_l``'s).
+        resume: continue the run in ``run_dir`` (same configuration, as many or more epochs).
+        overwrite: replace a run already in ``run_dir``.
+        reuse: keep a completed run with the same configuration and data; train otherwise
+            (replacing what is there).
+        progress, on_epoch: see :func:`hypermpc.training.trainer.fit`.
+
+    Raises:
+        DataError: the data cannot be loaded.
+        RunExists: ``run_dir`` holds something this call may not replace or continue.
+        hypermpc._io.LockedError: another command is writing ``run_dir``.
+        TrainingDiverged: the loss became NaN/inf (the run is kept, status ``diverged``).
+    """
+    run_dir = Path(run_dir)
+    preset = system.preset(preset_name)
+    spec = preset.spec(predictor_name)
+    dataset, split = load_system_data(system, data_path, preset)
+    train = split_windows(dataset, split["train"], preset, "train")
+    val = split_windows(dataset, split["val"], preset, "val")
+    model = system.model
+    normaliser = HistoryNormaliser.fit(model, train.history_states, train.history_controls)
+    theta_init = _theta_init(init_run, model) if spec.init_from else None
+    config = RunConfig.for_model(
+        model, system=system.name, system_source=system.source, preset=preset.name,
+        predictor=spec, normaliser=NormaliserConfig.of(normaliser), history=preset.history,
+        horizon=preset.horizon, stride_test=preset.stride_test,
+        sample_time=dataset.schema.sample_time,
+        theta_init=tuple((model.nominal if theta_init is None else theta_init).tolist()),
+        train=preset.train_config(predictor_name, epochs=epochs, seed=seed),
+        state_weights=tuple(system.state_weights), schema=dataset.schema,
+        split={k: tuple(v) for k, v in split.items()},
+        data=fingerprint(dataset, split), environment=environment(),
+        init_run=None if init_run is None else str(init_run))
+    with FolderLock(run_dir, "run directory"):
+        mode = _prepare_folder(run_dir, config, resume, overwrite, reuse)
+        if mode == "reuse":
+            history = RunHistory.read(run_dir)
+            return TrainOutcome(spec.name, history.status, history.best_val_error,
+                                history.best_epoch, reused=True)
+        predictor = build_predictor(spec, model, normaliser, horizon=preset.horizon,
+                                    theta_init=theta_init, key=jax.random.PRNGKey(seed))
+        result = fit(predictor, spec, config.train, train, val,
+                     dt=dataset.schema.sample_time, weights=np.asarray(system.state_weights),
+                     run_dir=run_dir, run_config=config, resume=mode == "resume",
+                     progress=progress, on_epoch=on_epoch)
+    return TrainOutcome(spec.name, result.status, result.best_val_error, result.best_epoch,
+                        result=result)
+
+
+def _row_names(configs: list[RunConfig], run_dirs: list[Path]) -> list[str]:
+    """Predictor names; runs sharing one are named by their folder (then by their path)."""
+    names = [c.name for c in configs]
+    out = []
+    for name, run_dir in zip(names, run_dirs, strict=True):
+        if names.count(name) == 1:
+            out.append(name)
+        else:
+            same = [d for n, d in zip(names, run_dirs, strict=True) if n == name]
+            folder = run_dir.name if [d.name for d in same].count(run_dir.name) == 1 \
+                else str(run_dir)
+            out.append(f"{name} ({folder})")
+    return out
+
+
+def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
+                  allow_other_data: bool = False) -> dict[str, dict]:
+    """Long-horizon errors of trained runs on a split of the data they were trained on.
+
+    Each run is evaluated on its own windows (its history, horizon and stride). A run whose
+    split is not the same data (episode ids and contents) as it was trained with is an
+    error unless ``allow_other_data`` (then a :class:`OtherDataWarning`).
+
+    Returns:
+        ``row name -> {"metrics": PredictionMetrics, "errors", "predicted", "theta_half",
+        "windows", "predictor", "config", "run_dir"}`` in the order given; the row name is
+        the predictor's (with the folder when two runs share it); improvement is against
+        the system's reference predictor when it is among the runs on the same windows.
+
+    Raises:
+        ValueError: no runs, or runs of different systems.
+        CheckpointError: a folder is not a usable run directory.
+        DataError: the data cannot be loaded, lack the run's episodes or are other data.
+    """
+    run_dirs = [Path(r) for r in run_dirs]
+    if not run_dirs:
+        raise ValueError("evaluate: give at least one RUN_DIR")
+    loaded = [load_run(r) for r in run_dirs]
+    configs = [c for _, c in loaded]
+    systems = sorted({c.system for c in configs})
+    if len(systems) != 1:
+        raise ValueError(f"evaluate: the runs belong to different systems {systems}; "
+                         "evaluate the runs of one system at a time")
+    system = system_of(configs[0])
+    min_length = min(c.history + c.horizon for c in configs)
+    preset = system.preset(configs[0].preset)
+    dataset, _ = load_system_data(system, data_path, preset, min_length=min_length)
+    results: dict[str, dict] = {}
+    for (predictor, config), run_dir, row in zip(loaded, run_dirs,
+                                                 _row_names(configs, run_dirs), strict=True):
+        ids = list(config.split[split])
+        missing = sorted(set(ids) - set(dataset.ids))
+        if missing:
+            raise DataError(f"{run_dir}: the {split} episodes {missing[:5]} are not in "
+                            f"{data_path}; evaluate on the data the run was trained on")
+        stored = config.data.get("splits", {}).get(split)
+        if stored is not None and stored != episodes_digest(dataset, ids):
+            message = (f"{run_dir}: {data_path} is not the data the run was trained on (its "
+                       f"{split} episodes have the same ids but other contents)")
+            if not allow_other_data:
+                raise DataError(message + "; evaluate on the training data, or pass "
+                                "--allow-other-data to evaluate anyway")
+            warnings.warn(message, OtherDataWarning, stacklevel=2)
+        windows = make_windows(dataset.subset(ids), config.history, config.horizon,
+                               config.stride_test)
+        errors, predicted, theta_half = evaluate_windows(
+            predictor, to_batch(windows, float_dtype(predictor)), dt=config.sample_time,
+            weights=np.asarray(config.state_weights))
+        results[row] = {"errors": errors, "predicted": predicted, "theta_half": theta_half,
+                        "windows": windows, "predictor": predictor, "config": config,
+                        "run_dir": str(run_dir)}
+    ref = next((r for r in results.values() if r["config"].name == system.reference), None)
+    for res in results.values():
+        comparable = ref is not None and res["errors"].shape == ref["errors"].shape and \
+            _same_windows(res["config"], ref["config"])
+        is_ref = res is ref
+        ref_error = float(np.mean(ref["errors"])) if comparable and not is_ref else None
+        metrics = prediction_metrics(res["errors"], res["predicted"], res["windows"].states,
+                                     system.model.state_names, ref_error)
+        # the reference's improvement is exactly 0 by definition, not -0.00 from rounding
+        res["metrics"] = replace(metrics, improvement_pct=0.0) if is_ref else metrics
+    return results
+
+
+def _same_windows(a: RunConfig, b: RunConfig) -> bool:
+    return (a.history, a.horizon, a.stride_test, a.split.get("test")) == \
+        (b.history, b.horizon, b.stride_test, b.split.get("test"))

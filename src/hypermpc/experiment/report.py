@@ -1,0 +1,179 @@
+"""``report.md`` assembled from ``results.json``: the generic sections of every system and
+the system's own ones. Every number in the text comes from the results payload."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hypermpc.evaluation.report import prediction_table
+from hypermpc.experiment.checks import render_checks
+from hypermpc.experiment.system import ClosedLoop, System
+
+__all__ = ["render_report", "fmt"]
+
+
+def fmt(value, spec: str = ".4g") -> str:
+    """A number for a table, ``—`` for a missing one."""
+    return "—" if value is None else format(value, spec)
+
+
+def _pct(value) -> str:
+    return "–" if value is None else f"{100 * value:.0f}"
+
+
+def _header(system: System, payload: dict) -> list[str]:
+    s = payload["settings"]
+    split = s["split"]
+    sizes = ", ".join(f"{k} {len(v)} ({s['minutes'][k]:.1f} min)" for k, v in split.items())
+    return [
+        f"# {system.title} ({payload['preset']} preset)", "",
+        (system.description + " " if system.description else "")
+        + f"Data `{Path(s['data']).name}`: {s['n_episodes']} episodes split by episode "
+        f"({sizes}). Windows of {s['history']} history + {s['horizon']} predicted samples at "
+        f"{1 / s['sample_time']:g} Hz, strides {s['strides']['train']} / "
+        f"{s['strides']['val']} / {s['strides']['test']} (train / validation / test). Error "
+        "= per-window weighted squared error averaged over the horizon (t = 0 included) and "
+        f"the states ({', '.join(system.model.state_names)}), mean ± std over the "
+        f"{s['n_windows_test']} test windows (SPEC §5); improvement against "
+        f"`{system.reference}`. Every model is its epoch with the best validation error.", ""]
+
+
+def _ordering(system: System, payload: dict) -> list[str]:
+    pred, training = payload["prediction"], payload["training"]
+    names = sorted((n for n in pred if system.paper.get(n, {}).get("error") is not None),
+                   key=lambda n: system.paper[n]["error"])
+    if len(names) < 2:
+        return []
+    ours = sorted(names, key=lambda n: pred[n]["error_mean"])
+    lines = ["### Ordering", "", "- paper (best first): " + " < ".join(f"`{n}`" for n in names),
+             "- ours (best first): " + " < ".join(f"`{n}`" for n in ours), ""]
+    swapped = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]
+               if pred[a]["error_mean"] > pred[b]["error_mean"]]
+    if not swapped:
+        return lines + ["Every pair is ordered as in the paper.", ""]
+    lines += ["Every pair the paper orders the other way, with the validation errors (the "
+              "model-selection split) as evidence of whether the trained models or the test "
+              "episodes cause the swap:", "",
+              "| paper: better < worse | paper | ours, test | ours, validation | validation "
+              "orders them |", "|---|---|---|---|---|"]
+    for a, b in swapped:
+        va, vb = training[a]["best_val_error"], training[b]["best_val_error"]
+        agree = ("—" if va is None or vb is None else
+                 "as our test episodes" if va > vb else "as the paper (swap only on test)")
+        lines.append(f"| `{a}` < `{b}` | {system.paper[a]['error']} < "
+                     f"{system.paper[b]['error']} | {pred[a]['error_mean']:.4g} > "
+                     f"{pred[b]['error_mean']:.4g} | {fmt(va)} vs {fmt(vb)} | {agree} |")
+    return lines + [""]
+
+
+def _training(payload: dict) -> list[str]:
+    head = ["run", "mode", "batch", "epochs", "best epoch", "best val error",
+            "final val error", "final train loss", "status", "time [s]"]
+    lines = ["### Training (model selection on the validation split)", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for n, t in payload["training"].items():
+        lines.append("| " + " | ".join([
+            f"`{n}`", t["mode"], str(t["batch_size"]), str(t["epochs_run"]),
+            str(t["best_epoch"] + 1), fmt(t["best_val_error"]), fmt(t["final_val_error"]),
+            fmt(t["final_train_loss"]), t["status"], f"{t['seconds']:.0f}"]) + " |")
+    lines += ["", "Training loss = the training objective (with HyperPM's σ_robust noise and "
+              "n_reg penalty), mean over the last epoch; validation error = the test metric on "
+              "the validation split; best epoch 0 = no epoch improved on the initial weights.",
+              ""]
+    paired = payload.get("paired")
+    if paired:
+        lines += ["Paired comparison on the same test windows — fraction of windows where "
+                  "`hyperpm`'s error is lower: " + ", ".join(
+                      f"vs `{n}` {v:.2f}" for n, v in paired.items()) + ". The mean error "
+                  "of a long-horizon rollout is dominated by the few windows where it "
+                  "diverges (std ≫ mean); the median and the win rates show the typical "
+                  "window.", ""]
+    return lines
+
+
+def _closed_loop(task: ClosedLoop, key: str, payload: dict) -> list[str]:
+    rows, settings = payload.get(key), payload.get(f"{key}_settings")
+    if not rows:
+        return []
+    lines = [f"## {task.title}", ""]
+    if task.describe is not None:
+        lines += [task.describe(settings), ""]
+    lines += ["Settings: " + ", ".join(f"{k} = {v}" for k, v in settings.items()) + ". Cost, "
+              "success and failure as the task defines them (mean ± std over the episodes; a "
+              "solver failure is an episode with at least one failed solve, after which the "
+              "shifted previous plan is applied); times per control step on this machine.", ""]
+    lines += ["| controller | cost | success [%] | solver failure [% episodes] | failed steps "
+              "[%] | solve [ms] median (p95) | inference [ms] | paper cost | paper success "
+              "[%] | paper failure [%] |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, m in rows.items():
+        paper = task.paper.get(name, {})
+        lines.append(
+            f"| `{name}` | {m['cost_mean']:.2f} ± {m['cost_std']:.2f} | "
+            f"{_pct(m['success_rate'])} | {_pct(m['solver_failure_rate'])} | "
+            f"{100 * m['failed_step_fraction']:.1f} | {m['solve_ms_median']:.2f} "
+            f"({m['solve_ms_p95']:.1f}) | {m['inference_ms_median']:.3f} | "
+            f"{paper.get('cost') or '–'} | {_pct(paper.get('success'))} | "
+            f"{_pct(paper.get('failures'))} |")
+    order = sorted(rows, key=lambda n: (-rows[n]["success_rate"], rows[n]["cost_mean"]))
+    lines += ["", "Ranking by success rate (then cost): "
+              + " > ".join(f"`{n}` ({_pct(rows[n]['success_rate'])} %)" for n in order) + ".",
+              ""]
+    checks = [c for c in payload.get("checks", []) if c["section"] == key]
+    if checks:
+        lines += ["Checks:", "", *render_checks(checks), ""]
+    return lines
+
+
+def _timing(payload: dict) -> list[str]:
+    t = payload["timing"]
+    jobs = ", ".join(f"`{k}` {v:.0f} s" for k, v in t["jobs_s"].items())
+    return [
+        "## Timing", "",
+        f"Total {t['total_s']:.0f} s ({t['total_s'] / 60:.1f} min): data "
+        f"{t['data_s']:.0f} s, training and closed loops {t['pool_s']:.0f} s in "
+        f"{t['workers']} processes, evaluation {t['evaluation_s']:.0f} s, figures and report "
+        f"{t['report_s']:.0f} s. Per job (wall time in its process): {jobs}.", "",
+        f"CPU time of all processes {t['cpu_s']:.0f} s on {t['cpu_count']} cores; load "
+        "average at the end (1, 5, 15 min): "
+        + ", ".join(f"{v:.1f}" for v in t["load_average_1_5_15"])
+        + ". A load above the core count means other jobs shared the machine and stretched "
+        "the wall times.", ""]
+
+
+def _environment(payload: dict) -> list[str]:
+    env = payload["environment"]
+    packages = ", ".join(f"{k} {v}" for k, v in env["packages"].items() if v)
+    return ["## Environment", "", f"Python {env['python']} on {env['platform']}; {packages}.",
+            ""]
+
+
+def render_report(system: System, payload: dict, out: Path) -> str:
+    """The whole report; ``payload`` is the finished results.json content."""
+    lines = _header(system, payload)
+    paper = f" (paper: {system.paper_title})" if system.paper_title else ""
+    table = prediction_table(payload["prediction"], system.paper or None,
+                             reference=system.reference)
+    lines += [f"## Prediction error{paper}", "", table, ""]
+    checks = [c for c in payload.get("checks", []) if c["section"] == "prediction"]
+    if checks:
+        lines += ["## Checks of the paper's claims", "", *render_checks(checks), ""]
+    lines += _ordering(system, payload) + _training(payload)
+    for task in system.tasks:
+        lines += _closed_loop(task, system.results_key(task.name), payload)
+    for section in system.sections:
+        if payload.get(section.key) is not None:
+            lines += [f"## {section.title}", "", *section.render(payload[section.key], payload),
+                      ""]
+    if system.docs:
+        lines += ["## Why our numbers differ from the paper's", "",
+                  f"The decisions behind these numbers and every known difference from the "
+                  f"paper's setup, with the evidence, are in `{system.docs}` of the hypermpc "
+                  "repository.", ""]
+    notes = [f"`{n}`: {t['status']}" for n, t in payload["training"].items()
+             if t["status"] != "completed"]
+    notes += [f"job `{n}`: {e}" for n, e in payload.get("failed_jobs", {}).items()]
+    if notes:
+        lines += ["## Training notes", "", *[f"- {n}" for n in notes], ""]
+    lines += ["## Figures", "", *[f"![{Path(p).stem}]({p})" for p in payload["figures"]], ""]
+    lines += _timing(payload) + _environment(payload) + ["Raw numbers: `results.json`.", ""]
+    return "\n".join(lines)

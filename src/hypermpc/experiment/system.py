@@ -1,0 +1,342 @@
+"""What a system declares: model, data, presets, predictors, closed-loop tasks, report.
+
+A system module builds one :class:`System` and nothing else of the pipeline: the engine
+(:mod:`hypermpc.experiment`) trains, evaluates, runs the closed loops and writes results and
+report the same way for every system.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from hypermpc.experiment.checks import Check
+from hypermpc.models import DynamicsModel
+from hypermpc.predictors import PREDICTOR_NAMES, PredictorSpec
+from hypermpc.training.config import TrainConfig
+
+__all__ = ["Preset", "Option", "DataSource", "Oracle", "ClosedLoopFigure", "ClosedLoop",
+           "Section", "System", "ChoiceError"]
+
+
+class ChoiceError(LookupError):
+    """An unknown system, preset, predictor or task (the message lists the valid ones)."""
+
+
+def _choose(kind: str, name: str, options, owner: str):
+    raise ChoiceError(f"{owner} has no {kind} {name!r}; choose one of {list(options)}")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Data windows, optimisation and predictor settings of one preset (quick / paper / ...).
+
+    Attributes:
+        name: preset name.
+        history: T_o, history samples.
+        horizon: H, predicted states per window (including the initial one).
+        stride_train, stride_val, stride_test: window strides per split.
+        train: optimisation settings shared by all predictors.
+        predictors: the predictor specs, in training order (a model before the models
+            initialised from it).
+        steps: per-predictor ``(epochs, steps_per_epoch)`` overriding ``train``.
+        n_episodes: episodes to generate (simulated systems).
+        split_seed: seed of the 70/20/10 split by episode.
+    """
+
+    name: str
+    history: int
+    horizon: int
+    stride_train: int
+    stride_val: int
+    stride_test: int
+    train: TrainConfig
+    predictors: tuple[PredictorSpec, ...]
+    steps: Mapping[str, tuple[int, int | None]] = field(default_factory=dict)
+    n_episodes: int = 360
+    split_seed: int = 42
+
+    def __post_init__(self) -> None:
+        names = [s.name for s in self.predictors]
+        if len(set(names)) != len(names):
+            raise ValueError(f"preset {self.name!r}: duplicate predictor names {names}")
+        for i, s in enumerate(self.predictors):
+            if s.init_from is not None and s.init_from not in names[:i]:
+                raise ValueError(f"preset {self.name!r}: {s.name!r} starts from "
+                                 f"{s.init_from!r}, which must come before it")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.predictors)
+
+    def spec(self, name: str) -> PredictorSpec:
+        for s in self.predictors:
+            if s.name == name:
+                return s
+        return _choose("predictor", name, self.names, f"preset {self.name!r}")
+
+    def stride(self, split: str) -> int:
+        return {"train": self.stride_train, "val": self.stride_val,
+                "test": self.stride_test}[split]
+
+    def train_config(self, name: str, epochs: int | None = None, seed: int | None = None
+                     ) -> TrainConfig:
+        """The optimisation settings of predictor ``name`` (with overrides)."""
+        config = self.train
+        if name in self.steps:
+            ep, steps = self.steps[name]
+            config = replace(config, epochs=ep, steps_per_epoch=steps)
+        if epochs is not None:
+            config = replace(config, epochs=epochs)
+        if seed is not None:
+            config = replace(config, seed=seed)
+        return config
+
+
+@dataclass(frozen=True)
+class Option:
+    """A command-line option a system adds to ``generate`` or a task adds to ``control``.
+
+    Attributes:
+        flag: the option, e.g. ``"--nodes"``.
+        help: its help text.
+        field: the settings field (task) or keyword (generator) the value sets.
+        type: ``int``, ``float``, ``str``, ``bool`` (a flag) or a tuple of choices.
+        minimum: smallest accepted value of a number.
+        apply: ``(settings, value) -> settings`` instead of setting ``field`` (e.g. a flag
+            that switches something off); called only when the option is given.
+    """
+
+    flag: str
+    help: str
+    field: str | None = None
+    type: Any = float
+    minimum: float | None = None
+    apply: Callable[[Any, Any], Any] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.field is None) == (self.apply is None):
+            raise ValueError(f"option {self.flag}: give exactly one of field and apply")
+
+    @property
+    def dest(self) -> str:
+        return self.flag.lstrip("-").replace("-", "_")
+
+    def applied(self, settings, value):
+        """``settings`` (a dataclass or a dict) with this option's value."""
+        if self.apply is not None:
+            return self.apply(settings, value)
+        if isinstance(settings, dict):
+            return {**settings, self.field: value}
+        return replace(settings, **{self.field: value})
+
+
+@dataclass(frozen=True)
+class DataSource:
+    """Where a system's data come from.
+
+    Attributes:
+        generate: ``generate(out_dir, n_episodes, seed, **options) -> Path`` for simulated
+            systems (writes the user-data format), None for logs only.
+        options: extra ``generate`` options (their ``field`` is a keyword of ``generate``).
+        load: ``load(path, min_length) -> Dataset`` for logs in a fixed format without a
+            schema file; None: ``path`` is a dataset folder or schema file (SPEC §8).
+        fixed_split: episode ids per split for data with a published split; None: 70/20/10
+            by episode with the preset's seed.
+        default_path: the data used when none is given and nothing is generated.
+        help: what ``--data`` is, for ``--help``.
+    """
+
+    generate: Callable[..., Path] | None = None
+    options: tuple[Option, ...] = ()
+    load: Callable[[Path, int], Any] | None = None
+    fixed_split: Mapping[str, tuple[str, ...]] | None = None
+    default_path: Callable[[], Path | None] | None = None
+    help: str = "dataset folder (with schema.json/.toml) or schema file"
+
+
+@dataclass(frozen=True)
+class Oracle:
+    """An MPC-only controller that reads the plant's hidden state (:meth:`Task.oracle`).
+
+    Attributes:
+        name: controller name (``oracle``).
+        base: the predictor whose trained θ_const it starts from.
+        data: ``generate`` keywords of the base's own data (e.g. ``{"backlash": False}``),
+            or None to use the experiment's run of ``base``.
+        episodes: episodes of that data per preset (default: the preset's).
+    """
+
+    name: str = "oracle"
+    base: str = "const_l"
+    data: Mapping[str, Any] | None = None
+    episodes: Mapping[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ClosedLoopFigure:
+    """The closed-loop figures: trajectories of every controller, θ of one predictor.
+
+    Attributes:
+        channels: ``(state column, label)`` plotted per episode.
+        target, target_period: per channel a reference line (None: none), repeated every
+            period (e.g. 2π for an unwrapped angle).
+        shade: hidden plant signal shaded where it is 0 in the θ figure (None: none).
+        shade_label: its legend entry.
+        parameters_of: the controller whose θ is plotted.
+        n_show: episodes shown.
+    """
+
+    channels: tuple[tuple[int, str], ...]
+    target: tuple[float | None, ...] | None = None
+    target_period: tuple[float | None, ...] | None = None
+    shade: str | None = None
+    shade_label: str = ""
+    parameters_of: str = "hyperpm"
+    n_show: int = 3
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """A closed-loop task of a system and the controllers compared on it.
+
+    Attributes:
+        name: task name (``swingup``).
+        title: report heading.
+        task: the :class:`~hypermpc.mpc.closed_loop.Task` class, built from settings.
+        settings: preset name -> settings dataclass.
+        controllers: predictor and oracle names, in table order.
+        oracles: the oracle controllers among them.
+        options: extra ``control`` options (their ``field`` is a settings field).
+        paper: the paper's closed-loop numbers by controller (``cost``, ``success``, ...).
+        checks: claims about the ``mpc`` section.
+        describe: ``settings -> markdown`` paragraph for the report.
+        figure: what the closed-loop figures show.
+    """
+
+    name: str
+    title: str
+    task: Callable[[Any], Any]
+    settings: Mapping[str, Any]
+    controllers: tuple[str, ...]
+    oracles: tuple[Oracle, ...] = ()
+    options: tuple[Option, ...] = ()
+    paper: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    checks: tuple[Check, ...] = ()
+    describe: Callable[[Any], str] | None = None
+    figure: ClosedLoopFigure | None = None
+
+    def settings_for(self, preset: str):
+        try:
+            return self.settings[preset]
+        except KeyError:
+            return _choose("preset", preset, self.settings, f"task {self.name!r}")
+
+    def oracle(self, name: str) -> Oracle | None:
+        return next((o for o in self.oracles if o.name == name), None)
+
+
+@dataclass(frozen=True)
+class Section:
+    """A report section only this system has, with the numbers it adds to results.json.
+
+    Attributes:
+        key: its key in ``results.json``.
+        title: its markdown heading.
+        compute: ``context -> dict`` (keys starting with ``_`` are kept for ``figures``
+            but not stored), or None when it cannot be computed for this run.
+        render: ``(stored section, results) -> markdown lines``, from results only.
+        figures: ``(context, computed section) -> [Path]``.
+    """
+
+    key: str
+    title: str
+    compute: Callable[[Any], dict | None]
+    render: Callable[[dict, dict], list[str]]
+    figures: Callable[[Any, dict], list[Path]] | None = None
+
+
+@dataclass(frozen=True)
+class System:
+    """One experiment system.
+
+    Attributes:
+        name: CLI name.
+        title: report title.
+        model: the analytic model its predictors are trained on.
+        state_weights: loss/metric weight per state.
+        presets: preset name -> :class:`Preset`.
+        data: where the data come from.
+        reference: the predictor improvements are measured against.
+        table: predictor names of the prediction table, in order (other trained variants
+            such as ablation runs appear in the system's sections).
+        paper: the paper's prediction numbers by predictor (``error``, ``improvement``).
+        paper_title: the paper's table the prediction table is compared with.
+        description: what the data and the error are, for the report (no measurements).
+        checks: claims about the ``prediction`` section.
+        tasks: closed-loop tasks.
+        sections: the system's own report sections.
+        figures: ``context -> [Path]`` prediction figures (rollouts, parameters).
+        docs: the file in the repository that explains decisions and differences.
+        source: the reference the system was loaded from (a user's system), else None.
+    """
+
+    name: str
+    title: str
+    model: DynamicsModel
+    state_weights: tuple[float, ...]
+    presets: Mapping[str, Preset]
+    data: DataSource = field(default_factory=DataSource)
+    reference: str = "const_s"
+    table: tuple[str, ...] = PREDICTOR_NAMES
+    paper: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    paper_title: str = ""
+    description: str = ""
+    checks: tuple[Check, ...] = ()
+    tasks: tuple[ClosedLoop, ...] = ()
+    sections: tuple[Section, ...] = ()
+    figures: Callable[[Any], list[Path]] | None = None
+    docs: str | None = None
+    source: str | None = None
+
+    def __post_init__(self) -> None:
+        if len(self.state_weights) != self.model.nx:
+            raise ValueError(f"system {self.name!r}: {len(self.state_weights)} state weights "
+                             f"for the {self.model.nx} states of {self.model.name!r}")
+
+    @property
+    def ref(self) -> str:
+        """What names this system in another process: its source, else its name."""
+        return self.source or self.name
+
+    def preset(self, name: str) -> Preset:
+        try:
+            return self.presets[name]
+        except KeyError:
+            return _choose("preset", name, self.presets, f"system {self.name!r}")
+
+    def task(self, name: str | None = None) -> ClosedLoop:
+        if not self.tasks:
+            raise ChoiceError(f"system {self.name!r} has no closed-loop task")
+        if name is None:
+            return self.tasks[0]
+        for t in self.tasks:
+            if t.name == name:
+                return t
+        return _choose("task", name, [t.name for t in self.tasks], f"system {self.name!r}")
+
+    def results_key(self, task: str) -> str:
+        """The ``results.json`` key of a task's summaries: ``mpc`` for the first task."""
+        names = [t.name for t in self.tasks]
+        return "mpc" if names and names[0] == task else f"mpc_{task}"
+
+    @property
+    def predictor_names(self) -> tuple[str, ...]:
+        """Every predictor name of every preset (table order first)."""
+        names = dict.fromkeys(n for n in self.table if any(n in p.names for p in
+                                                           self.presets.values()))
+        for p in self.presets.values():
+            names.update(dict.fromkeys(p.names))
+        return tuple(names)

@@ -1,0 +1,272 @@
+"""The iteration backends behind :class:`~hypermpc.mpc.solver.MPCSolver`.
+
+Each backend is built once from an :class:`~hypermpc.mpc.ocp.OCP` and has one method,
+``iterate(w, x0, theta, x_ref) -> (w, status, iterations, counts, message)``, on the stacked
+decision vector ``w`` of the transcription. Why these solvers and settings:
+``docs/decisions.md`` (HyperMPC and the swing-up).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from hypermpc.mpc.ocp import OCP
+
+__all__ = ["GaussNewtonSQP", "Ipopt", "kkt_residual", "HPIPM_DEFAULTS", "HPIPM_RETRY",
+           "QP_SILENT"]
+
+HPIPM_STATUS = {0: "solved", 1: "maximum number of iterations reached",
+                2: "minimum step length reached", 3: "NaN in the computations",
+                4: "inconsistent equality constraints"}
+
+HPIPM_DEFAULTS = {"inf": 1e6, "hpipm": {"mode": "speed", "iter_max": 50}}
+"""HPIPM settings for the real-time iteration (measurements: ``docs/decisions.md``).
+
+CasADi passes every variable to HPIPM as a box constraint and replaces ±inf by ``inf``;
+with its default 1e8 the huge slacks stall the interior point; 1e6 bounds only the QP
+*step*. ``speed`` and ``balance`` check all four KKT residuals (stationarity, equality,
+inequality, complementarity) before they report success. ``speed_abs`` (the fastest mode, our
+first default) checks only the complementarity: on swing-up QPs it reported success at
+points far from stationary (see :func:`kkt_residual`), i.e. wrong steps. ``speed`` solves the
+same QPs to residuals small enough for the real-time iteration and stops at its iteration
+limit less often than ``speed_abs`` on the hardest ones; ``balance`` (iterative refinement)
+reaches smaller residuals the RTI does not need, at a higher cost. ``iter_max`` 50 is acados'
+default.
+"""
+
+
+HPIPM_RETRY = {"hpipm": {"mode": "robust", "iter_max": 100}}
+"""Settings of the second attempt at a QP that did not converge in ``speed`` mode.
+
+On the pendulum swing-up, the QPs that ``speed`` mode left at its iteration limit were solved
+by ``robust`` (and ``balance``) mode to the solution IPOPT finds, while more ``speed``
+iterations did not help. ``robust`` costs more per iteration than ``speed`` and few steps need
+it, so it is the retry, not the default (``docs/decisions.md``, "QP solver settings").
+"""
+
+
+QP_SILENT = {"hpipm": {}, "qrqp": {"print_iter": False, "print_header": False,
+                                   "print_info": False},
+             "osqp": {"osqp": {"verbose": False}}, "daqp": {}, "piqp": {}}
+"""Per-plugin options that keep the QP solvers quiet (each one spells it differently)."""
+
+
+def last_line(err: Exception) -> str:
+    """CasADi's errors end with the informative line after a stack of call sites."""
+    lines = [line for line in str(err).splitlines() if line.strip()]
+    return lines[-1] if lines else type(err).__name__
+
+
+def kkt_residual(h, g, a, lba, uba, lbx, ubx, x, lam_a, lam_x, inf: float = np.inf) -> float:
+    """Relative KKT residual of a point of ``min ½xᵀHx + gᵀx s.t. lba ≤ Ax ≤ uba, lbx ≤ x ≤ ubx``.
+
+    CasADi's multiplier convention: ``Hx + g + Aᵀλ_a + λ_x = 0`` with ``λ > 0`` on an upper
+    and ``< 0`` on a lower bound. Returns the largest of the stationarity residual over
+    ``max(1, ‖g‖∞)``, the constraint and bound violations over ``max(1, ‖finite lba, uba‖∞)``
+    and the complementarity ``|λ_i|·slack_i`` (bounds beyond ``±inf`` are taken at ``±inf``,
+    as the QP solver saw them). Sparse CasADi matrices and vectors or NumPy arrays.
+    """
+    def vec(v):
+        return np.asarray(ca.DM(v)).ravel()
+
+    def norm(v):
+        return np.max(np.abs(v), initial=0.0)
+
+    h, a = ca.DM(h), ca.DM(a)
+    g, x, lam_a, lam_x = (vec(v) for v in (g, x, lam_a, lam_x))
+    lba, uba = np.maximum(vec(lba), -inf), np.minimum(vec(uba), inf)
+    lbx, ubx = np.maximum(vec(lbx), -inf), np.minimum(vec(ubx), inf)
+    hx, ax, atl = (vec(v) for v in (ca.mtimes(h, x), ca.mtimes(a, x), ca.mtimes(a.T, lam_a)))
+    stationarity = norm(hx + g + atl + lam_x) / max(1.0, norm(g))
+    bounds = np.concatenate([lba, uba])
+    scale = max(1.0, norm(bounds[np.abs(bounds) < inf]))
+    violation = max(np.max(lba - ax, initial=0.0), np.max(ax - uba, initial=0.0),
+                    np.max(lbx - x, initial=0.0), np.max(x - ubx, initial=0.0)) / scale
+
+    def complementarity(lam, value, lower, upper):
+        active = lam != 0  # an inactive infinite bound contributes 0, not 0·inf
+        gap = np.where(lam > 0, upper - value, value - lower)[active]
+        return np.max(np.abs(lam[active] * gap), initial=0.0)
+
+    residual = max(stationarity, violation, complementarity(lam_x, x, lbx, ubx),
+                   complementarity(lam_a, ax, lba, uba))
+    return float(residual) if np.isfinite(residual) else np.inf
+
+
+class GaussNewtonSQP:
+    """Full-step Gauss–Newton SQP on the transcription; the QP in the step ``Δw``."""
+
+    def __init__(self, ocp: OCP, max_iter: int, tol: float, must_converge: bool,
+                 qp_solver: str = "hpipm", qp_options: dict | None = None,
+                 hessian_regularisation: float = 0.0, qp_accept_tol: float = 0.0,
+                 qp_retry: dict | bool = True):
+        if max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1, got {max_iter}")
+        if hessian_regularisation < 0:
+            raise ValueError(f"hessian_regularisation must be >= 0, got "
+                             f"{hessian_regularisation}")
+        if qp_solver not in QP_SILENT or not ca.has_conic(qp_solver):
+            raise ValueError(f"qp_solver {qp_solver!r} is not available; choose from "
+                             f"{[s for s in QP_SILENT if ca.has_conic(s)]}")
+        if not qp_accept_tol >= 0:
+            raise ValueError(f"qp_accept_tol must be >= 0 (0: never accept an unconverged QP "
+                             f"step), got {qp_accept_tol}")
+        self.max_iter, self.tol, self.must_converge = max_iter, tol, must_converge
+        self.accept_tol = qp_accept_tol
+        tr = ocp.transcription
+        hessian, gradient = ca.hessian(tr.objective, tr.w)
+        if hessian_regularisation > 0:
+            hessian = hessian + hessian_regularisation * ca.SX.eye(tr.w.shape[0])
+        jac = ca.jacobian(tr.constraints, tr.w)
+        nx, n_w = ocp.nx, tr.w.shape[0]
+        x0 = ca.SX.sym("x0", nx)
+        # QP bounds on the step Δw; node 0 is pinned to the measured state.
+        lower = ca.vertcat(x0 - tr.w[:nx], ca.DM(tr.w_lower[nx:]) - tr.w[nx:])
+        upper = ca.vertcat(x0 - tr.w[:nx], ca.DM(tr.w_upper[nx:]) - tr.w[nx:])
+        # The sum of every entry is NaN/inf iff one entry is: a one-number finiteness check
+        # that saves converting the sparse matrices to NumPy on every call.
+        checksum = (ca.sum1(ca.vec(hessian)) + ca.sum1(gradient) + ca.sum1(ca.vec(jac))
+                    + ca.sum1(tr.constraints))
+        # QP bounds on A·Δw: the gaps closed (−g), the soft-bound rows within their bounds.
+        g_lower = ca.DM(tr.g_lower) - tr.constraints
+        g_upper = ca.DM(tr.g_upper) - tr.constraints
+        # One SX function of one stacked input z = [w, x0, θ, x_ref] for the whole horizon:
+        # each NumPy argument converted to CasADi has a fixed cost, so one argument and
+        # bounds computed in CasADi keep the Python overhead per iteration small; SX is
+        # evaluated by CasADi's virtual machine (no JIT compiler needed).
+        self.linearise = ca.Function(
+            "linearise", [ca.vertcat(tr.w, x0, tr.theta, tr.x_ref)],
+            [hessian, gradient, jac, g_lower, g_upper, lower, upper, checksum])
+        self.n_w = n_w
+        options: dict[str, Any] = {"error_on_fail": False, **QP_SILENT[qp_solver]}
+        if qp_solver == "hpipm":
+            n = ocp.n_nodes
+            # The stage dimensions let HPIPM run its Riccati recursion (w is ordered
+            # [x0, v0, x1, v1, …, xN] with v = [u, slacks], the constraints [gap0, con0,
+            # gap1, con1, …] with the soft-bound rows as general constraints).
+            options.update(N=n, nx=[ocp.nx] * (n + 1), nu=[ocp.nu + ocp.n_soft] * n + [0],
+                           ng=list(tr.ng), **HPIPM_DEFAULTS)
+        options.update(qp_options or {})
+        self.inf = float(options.get("inf", 1e8)) if qp_solver == "hpipm" else np.inf
+        structure = {"h": hessian.sparsity(), "a": jac.sparsity()}
+        self.qp = ca.conic("mpc_qp", qp_solver, structure, options)
+        # The retry: the same QP again with more careful settings when the first solve did
+        # not converge (built once here, used only then).
+        if qp_retry is True:
+            qp_retry = HPIPM_RETRY if qp_solver == "hpipm" else {}
+        if qp_retry is not False and not isinstance(qp_retry, dict):
+            raise TypeError(f"qp_retry must be a dict of QP options, True (the default retry) "
+                            f"or False (no retry), got {qp_retry!r}")
+        self.retry_qp = None
+        if qp_retry:
+            retry_options = dict(options)
+            for key, value in qp_retry.items():
+                merged = {**retry_options[key], **value} if isinstance(value, dict) and \
+                    isinstance(retry_options.get(key), dict) else value
+                retry_options[key] = merged
+            self.retry_qp = ca.conic("mpc_qp_retry", qp_solver, structure, retry_options)
+
+    def _solve_qp(self, qp, data):
+        """One QP solve: ``(solution, converged, words)``; CasADi input errors propagate."""
+        sol = qp(**data)
+        stats = qp.stats()
+        if stats["success"]:
+            return sol, True, "solved"
+        code = stats.get("return_status")
+        return sol, False, HPIPM_STATUS.get(code, str(code)) if isinstance(code, int) else code
+
+    def iterate(self, w, x0, theta, x_ref):
+        """Run the SQP from ``w``; returns ``(w, status, iterations, counts, message)``.
+
+        ``counts`` is ``{"inexact": …, "retried": …}``: QP steps taken unconverged under
+        ``qp_accept_tol`` and QPs solved again with the retry settings.
+        """
+        z = np.concatenate([w, x0, theta, x_ref])
+        counts = {"inexact": 0, "retried": 0}
+        for it in range(1, self.max_iter + 1):
+            hessian, gradient, jac, g_lower, g_upper, lower, upper, checksum = \
+                self.linearise(z)
+            if not np.isfinite(float(checksum)):
+                return w, "non_finite", it, counts, (
+                    "NaN or inf in the model, cost or derivatives at the current iterate; "
+                    "check θ and the warm start")
+            data = dict(h=hessian, g=gradient, a=jac, lba=g_lower, uba=g_upper, lbx=lower,
+                        ubx=upper)
+            try:
+                sol, converged, words = self._solve_qp(self.qp, data)
+                residual = 0.0 if converged else self._residual(data, sol)
+                if not converged and self.retry_qp is not None \
+                        and not residual <= self.accept_tol:
+                    counts["retried"] += 1
+                    retry, converged, retry_words = self._solve_qp(self.retry_qp, data)
+                    words = f"{words}; retry: {retry_words}"
+                    retry_residual = 0.0 if converged else self._residual(data, retry)
+                    if converged or retry_residual < residual:  # the better of the two
+                        sol, residual = retry, retry_residual
+            except RuntimeError as err:  # CasADi's input checks (e.g. lbx > ubx)
+                return w, "solver_failure", it, counts, last_line(err)
+            if not converged:
+                if not residual <= self.accept_tol:
+                    return w, "solver_failure", it, counts, (
+                        f"QP solver failed: {words} (KKT residual {residual:.1e})")
+                counts["inexact"] += 1
+            step = np.asarray(sol["x"]).ravel()
+            if not np.isfinite(step).all():
+                return w, "non_finite", it, counts, "NaN or inf in the QP step"
+            w = w + step
+            z[:self.n_w] = w
+            if self.must_converge and np.max(np.abs(step), initial=0.0) <= self.tol:
+                return w, "success", it, counts, f"converged: step <= {self.tol:g}"
+        if self.must_converge:
+            return w, "iteration_limit", self.max_iter, counts, (
+                f"no convergence in max_iter = {self.max_iter} SQP iterations")
+        return w, "success", self.max_iter, counts, f"{self.max_iter} real-time iteration(s)"
+
+    def _residual(self, data, sol) -> float:
+        return kkt_residual(data["h"], data["g"], data["a"], data["lba"], data["uba"],
+                             data["lbx"], data["ubx"], sol["x"], sol["lam_a"], sol["lam_x"],
+                             self.inf)
+
+
+IPOPT_STATUS = {"Solve_Succeeded": "success", "Solved_To_Acceptable_Level": "success",
+                "Maximum_Iterations_Exceeded": "iteration_limit",
+                "Maximum_CpuTime_Exceeded": "iteration_limit",
+                "Infeasible_Problem_Detected": "infeasible"}
+
+
+class Ipopt:
+    """IPOPT with the exact Hessian on the same transcription (the converged reference)."""
+
+    def __init__(self, ocp: OCP, ipopt_options: dict | None = None):
+        tr = ocp.transcription
+        self.nx = ocp.nx
+        self.n_theta = tr.theta.shape[0]
+        self.g_lower, self.g_upper = tr.g_lower, tr.g_upper
+        # Silence everything: IPOPT's banner and log, CasADi's timing table, its warnings
+        # on NaN evaluations (reported in the status instead) and the parameter multipliers
+        # nobody reads (their evaluation warns when the NLP failed).
+        options = {"print_time": False, "error_on_fail": False, "show_eval_warnings": False,
+                   "calc_lam_p": False, "ipopt.print_level": 0, "ipopt.sb": "yes"}
+        options.update({f"ipopt.{k}": v for k, v in (ipopt_options or {}).items()})
+        nlp = {"x": tr.w, "p": ca.vertcat(tr.theta, tr.x_ref), "f": tr.objective,
+               "g": tr.constraints}
+        self.nlp = ca.nlpsol("mpc_ipopt", "ipopt", nlp, options)
+        self.w_lower, self.w_upper = tr.w_lower, tr.w_upper
+
+    def iterate(self, w, x0, theta, x_ref):
+        """Solve from the primal guess ``w``; returns ``(w, status, iterations, {}, message)``."""
+        lower, upper = self.w_lower.copy(), self.w_upper.copy()
+        lower[:self.nx] = upper[:self.nx] = x0
+        try:
+            sol = self.nlp(x0=w, p=np.concatenate([theta, x_ref]), lbx=lower, ubx=upper,
+                           lbg=self.g_lower, ubg=self.g_upper)
+        except RuntimeError as err:  # CasADi's input checks and evaluation errors
+            return w, "solver_failure", 0, {}, last_line(err)
+        stats = self.nlp.stats()
+        ipopt_status = str(stats.get("return_status", "unknown"))
+        status = IPOPT_STATUS.get(ipopt_status, "solver_failure")
+        w_new = np.asarray(sol["x"]).ravel()
+        return w_new, status, int(stats.get("iter_count", 0)), {}, f"IPOPT: {ipopt_status}"

@@ -1,0 +1,329 @@
+"""The closed loop: a plant, a task, HyperMPC, episodes and their statistics — written once.
+
+A :class:`Plant` is a simulator: it resets to an initial condition, steps one control
+period under a control, and exposes what an oracle may read (:meth:`Plant.hidden`). A
+:class:`Task` is the control problem on it: its OCP and solver options, the reference,
+the MPC state built from an observation, the state the predictor's history records, the
+controls a plan applies, the score of an episode (cost, success, metrics), its initial
+conditions and, optionally, an oracle's parameters. :func:`run_episode` runs HyperMPC
+(Algorithm 1) on them; :func:`run_controller` runs every episode of one trained run;
+:func:`summarise` gives the ``mpc`` entry of ``results.json`` (SPEC §7).
+"""
+
+from __future__ import annotations
+
+import abc
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hypermpc.models import DynamicsModel
+from hypermpc.mpc.controller import HyperMPC, ParameterSource, PredictorParameters
+from hypermpc.mpc.ocp import OCP
+from hypermpc.mpc.solver import Plan, build_solver
+
+__all__ = ["Plant", "Task", "Score", "HeldOracle", "EpisodeResult", "run_episode",
+           "make_controller", "run_controller", "summarise", "episode_record"]
+
+
+class Plant(abc.ABC):
+    """A simulated system under control, stepped once per control period."""
+
+    @abc.abstractmethod
+    def reset(self, initial: np.ndarray) -> np.ndarray:
+        """Start from an initial condition (one row of :meth:`Task.initial_conditions`);
+        returns the first observation."""
+
+    @abc.abstractmethod
+    def step(self, control: np.ndarray) -> np.ndarray:
+        """Hold ``control`` over one control period; returns the next observation."""
+
+    def hidden(self) -> dict[str, float]:
+        """What the plant's model cannot see but an oracle may read (e.g. gear contact)."""
+        return {}
+
+
+@dataclass(frozen=True)
+class Score:
+    """How one episode went: ``cost`` (lower is better), ``success``, more ``metrics``."""
+
+    cost: float
+    success: bool
+    metrics: dict[str, float] = field(default_factory=dict)
+
+
+class Task(abc.ABC):
+    """A closed-loop task: what the MPC solves and how an episode is judged.
+
+    Args:
+        settings: the task's frozen settings dataclass (stored in results as a dict). By
+            convention it has ``dt`` (the control period, s), ``episode_s`` (the episode
+            length, s), ``n_episodes`` and ``seed`` (of the initial conditions), which
+            ``hypermpc control --episodes/--seed`` set and the defaults below read.
+    """
+
+    model: DynamicsModel
+    """The predictor's model: runs of this model can control the task."""
+
+    def __init__(self, settings: Any):
+        self.settings = settings
+
+    # --- what the experiment needs to set up ----------------------------------------------
+    @property
+    def n_steps(self) -> int:
+        """Control steps per episode."""
+        return int(round(self.settings.episode_s / self.settings.dt))
+
+    @property
+    def period(self) -> float:
+        """The control period, s (the plant steps this long under each control)."""
+        return self.settings.dt
+
+    @abc.abstractmethod
+    def make_plant(self) -> Plant:
+        """A fresh plant (one per controller; reset before every episode)."""
+
+    @abc.abstractmethod
+    def ocp(self) -> OCP:
+        """The OCP with stage-wise parameters."""
+
+    @abc.abstractmethod
+    def solver_options(self) -> tuple[str, dict]:
+        """``(method, options)`` for :func:`hypermpc.mpc.build_solver`."""
+
+    @abc.abstractmethod
+    def initial_conditions(self) -> np.ndarray:
+        """``[episodes, ...]`` the seeded initial conditions, the same for every controller."""
+
+    @abc.abstractmethod
+    def reference(self, step: int) -> np.ndarray:
+        """The OCP's reference at control step ``step`` (``[nx]`` or ``[N + 1, nx]``)."""
+
+    @abc.abstractmethod
+    def score(self, states: np.ndarray, applied: np.ndarray) -> Score:
+        """Judge an episode from its MPC states ``[T + 1, nx]`` and controls ``[T, nu]``."""
+
+    # --- how observations and plans map to the MPC and the predictor (defaults: identity) -
+    def initial_control(self) -> np.ndarray:
+        """The control taken as applied before the first step."""
+        return np.zeros(self.model.nu)
+
+    def mpc_state(self, observation: np.ndarray, last_control: np.ndarray) -> np.ndarray:
+        """The OCP's initial state from an observation and the last applied control."""
+        return np.asarray(observation, dtype=float)
+
+    def predictor_state(self, observation: np.ndarray) -> np.ndarray:
+        """The predictor model's state, as its history records it."""
+        return np.asarray(observation, dtype=float)
+
+    def plan_controls(self, plan: Plan) -> np.ndarray:
+        """``[N, nu]`` the predictor-model controls the plan applies from each node."""
+        return plan.u
+
+    def applied_control(self, plan: Plan) -> np.ndarray:
+        """The control applied to the plant over the next period."""
+        return np.asarray(plan.u[0], dtype=float)
+
+    def oracle(self, name: str, theta_const: np.ndarray, plant: Plant) -> ParameterSource:
+        """The parameter source of oracle ``name`` (reads ``plant.hidden()``)."""
+        raise ValueError(f"this task has no oracle {name!r}")
+
+    def describe_initial(self, initial: np.ndarray) -> str:
+        """A short label of an initial condition for figures."""
+        return ""
+
+
+class HeldOracle:
+    """An oracle's parameter source: θ from what the plant hides now, held over the horizon.
+
+    Args:
+        theta: ``[P]`` the base parameters (a trained run's θ_const).
+        n_nodes: the MPC's ``N``.
+        plant: the plant whose :meth:`Plant.hidden` state is read at every step.
+        adjust: ``(θ copy, hidden) -> θ`` the parameters given what the plant hides.
+    """
+
+    def __init__(self, theta, n_nodes: int, plant: Plant, adjust):
+        self.theta, self.n_nodes = np.asarray(theta, dtype=float), n_nodes
+        self.plant, self.adjust = plant, adjust
+
+    @property
+    def theta_const(self) -> np.ndarray:
+        return self.theta
+
+    def __call__(self, history_states, history_controls, planned) -> np.ndarray:
+        theta = self.adjust(self.theta.copy(), self.plant.hidden())
+        return np.tile(theta, (self.n_nodes, 1))
+
+
+@dataclass
+class EpisodeResult:
+    """One closed-loop episode.
+
+    Attributes:
+        x0: the initial condition.
+        states: ``[T + 1, nx]`` MPC states (row ``t`` before step ``t``).
+        applied: ``[T, nu]`` controls applied over each period.
+        hidden: the plant's hidden signals, each ``[T + 1]`` (row ``t`` before step ``t``).
+        theta: ``[T, P]`` θ of the first MPC interval at each step.
+        score: the task's judgement.
+        failed_steps: steps whose solve failed (the shifted previous plan was applied).
+        solve_ms, inference_ms: ``[T]`` per-step times.
+        statuses: failure messages and how often each occurred.
+        inexact_steps: steps that took an unconverged but KKT-checked QP step.
+        retried_steps: steps whose QP was solved a second time with the retry settings.
+    """
+
+    x0: np.ndarray
+    states: np.ndarray
+    applied: np.ndarray
+    hidden: dict[str, np.ndarray]
+    theta: np.ndarray
+    score: Score
+    failed_steps: int
+    solve_ms: np.ndarray
+    inference_ms: np.ndarray
+    statuses: dict = field(default_factory=dict)
+    inexact_steps: int = 0
+    retried_steps: int = 0
+
+    @property
+    def cost(self) -> float:
+        return self.score.cost
+
+    @property
+    def success(self) -> bool:
+        return self.score.success
+
+
+def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial) -> EpisodeResult:
+    """One episode from ``initial``: observe, predict θ, solve, apply, every period."""
+    initial = np.asarray(initial, dtype=float)
+    obs = plant.reset(initial)
+    controller.reset(task.predictor_state(obs))
+    last = task.initial_control()
+    T = task.n_steps
+    states, hidden, thetas = [], [], []
+    applied = np.zeros((T, last.shape[0]))
+    solve_ms, inference_ms = np.zeros(T), np.zeros(T)
+    failed, inexact, retried, statuses = 0, 0, 0, {}
+    for t in range(T):
+        x = task.mpc_state(obs, last)
+        states.append(x)
+        hidden.append(plant.hidden())
+        plan, info = controller.step(x, task.reference(t))
+        control = task.applied_control(plan)
+        applied[t] = control
+        thetas.append(info.theta[0])
+        solve_ms[t], inference_ms[t] = info.solve_s * 1e3, info.inference_s * 1e3
+        inexact += info.status.inexact_qp > 0
+        retried += info.status.qp_retries > 0
+        if not info.status.success:
+            failed += 1
+            statuses[info.status.message] = statuses.get(info.status.message, 0) + 1
+        controller.observe(task.predictor_state(obs), control)
+        obs = plant.step(control)
+        last = control
+    states.append(task.mpc_state(obs, last))
+    hidden.append(plant.hidden())
+    states = np.asarray(states)
+    signals = {k: np.array([h[k] for h in hidden], dtype=float) for k in hidden[0]}
+    return EpisodeResult(initial, states, applied, signals, np.asarray(thetas),
+                         task.score(states, applied), failed, solve_ms, inference_ms,
+                         statuses, inexact, retried)
+
+
+def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str | None = None
+                    ) -> HyperMPC:
+    """HyperMPC for a trained run (or an oracle built on the run's θ_const).
+
+    Raises:
+        ValueError: the run is of another model than the task controls.
+        hypermpc.training.checkpoint.CheckpointError: not a usable run directory.
+    """
+    from hypermpc.training.checkpoint import load_run
+
+    predictor, config = load_run(run_dir)
+    if config.model != task.model.name:
+        raise ValueError(f"{run_dir}: a run of the {config.model!r} model cannot control "
+                         f"this task, whose predictor model is {task.model.name!r}; train one "
+                         f"on that system's data")
+    method, options = task.solver_options()
+    solver = build_solver(task.ocp(), method, **options)
+    ocp = solver.ocp
+    if oracle is not None:
+        parameters = task.oracle(oracle, np.asarray(predictor.theta_const, dtype=float), plant)
+    else:
+        parameters = PredictorParameters(predictor, n_nodes=ocp.n_nodes, dt=ocp.dt,
+                                         sample_time=config.sample_time,
+                                         horizon=config.horizon)
+    controller = HyperMPC(solver, parameters, history_length=config.history,
+                          planned_length=config.horizon, sample_time=config.sample_time,
+                          nu=task.model.nu, plan_controls=task.plan_controls)
+    # compile the predictor once before the first control step (not inside the loop's timing)
+    model = task.model
+    parameters(np.zeros((config.history, model.nx)), np.zeros((config.history, model.nu)),
+               np.zeros((config.horizon, model.nu)))
+    return controller
+
+
+def run_controller(task: Task, run_dir: str | Path, *, oracle: str | None = None,
+                   initial: np.ndarray | None = None, name: str = "", log=None) -> dict:
+    """Every episode of one controller from the task's initial conditions.
+
+    Returns:
+        ``{"summary": summarise(...) + seconds and solver builds, "episodes":
+        [EpisodeResult], "theta_const": [P]}``.
+    """
+    plant = task.make_plant()
+    t0 = time.perf_counter()
+    controller = make_controller(task, run_dir, plant, oracle)
+    initial = task.initial_conditions() if initial is None else np.asarray(initial, float)
+    episodes = []
+    for k, x0 in enumerate(initial):
+        episode = run_episode(controller, plant, task, x0)
+        episodes.append(episode)
+        if log is not None:
+            log(f"  [{name or oracle or Path(run_dir).name}] episode {k + 1}/{len(initial)}: "
+                f"cost {episode.cost:.2f}, {'success' if episode.success else 'no success'}, "
+                f"{episode.failed_steps} failed solves")
+    summary = summarise(episodes)
+    summary["seconds"] = time.perf_counter() - t0
+    summary["solver_builds"] = controller.solver.n_builds
+    return {"summary": summary, "episodes": episodes,
+            "theta_const": np.asarray(controller.parameters.theta_const)}
+
+
+def episode_record(episode: EpisodeResult) -> dict:
+    """One episode's outcome as written to results.json / control.json."""
+    return {"x0": episode.x0.tolist(), "cost": episode.cost, "success": bool(episode.success),
+            **episode.score.metrics, "final_state": episode.states[-1].tolist(),
+            "failed_steps": episode.failed_steps}
+
+
+def summarise(episodes: list[EpisodeResult]) -> dict:
+    """The ``mpc`` entry of results.json (SPEC §7) for one controller."""
+    costs = np.array([e.cost for e in episodes])
+    solve = np.concatenate([e.solve_ms for e in episodes])
+    inference = np.concatenate([e.inference_ms for e in episodes])
+    steps = max(sum(len(e.solve_ms) for e in episodes), 1)
+    success = np.array([e.success for e in episodes])
+    summary = {
+        "cost_mean": float(costs.mean()), "cost_std": float(costs.std()),
+        "cost_mean_success": float(costs[success].mean()) if success.any() else None,
+        "success_rate": float(success.mean()),
+        "solver_failure_rate": float(np.mean([e.failed_steps > 0 for e in episodes])),
+        "failed_step_fraction": float(sum(e.failed_steps for e in episodes) / steps),
+        "inexact_qp_step_fraction": float(sum(e.inexact_steps for e in episodes) / steps),
+        "qp_retry_step_fraction": float(sum(e.retried_steps for e in episodes) / steps),
+        "solve_ms_median": float(np.median(solve)),
+        "solve_ms_p95": float(np.percentile(solve, 95)),
+        "inference_ms_median": float(np.median(inference)),
+        "n_episodes": len(episodes),
+    }
+    for key in episodes[0].score.metrics:
+        summary[f"{key}_median"] = float(np.median([e.score.metrics[key] for e in episodes]))
+    return summary

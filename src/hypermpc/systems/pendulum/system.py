@@ -1,0 +1,163 @@
+"""The pendulum with gear backlash (the paper's Table 1): the system declaration.
+
+Paper settings (appendix tables; reference §2.5 and §3 where they are silent): history 50,
+horizon 250 samples at 100 Hz, 2000 epochs, AdamW 5e-4. Choices: ``docs/pendulum.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from hypermpc.experiment import (
+    Check,
+    ClosedLoop,
+    ClosedLoopFigure,
+    DataSource,
+    Option,
+    Oracle,
+    Preset,
+    Section,
+    System,
+)
+from hypermpc.experiment.figures import parameter_figure, pick_windows, rollout_figure
+from hypermpc.models import PENDULUM
+from hypermpc.predictors import HyperDynamicsConfig, HyperPMConfig, PredictorSpec, ResidualConfig
+from hypermpc.systems.pendulum.data import generate_pendulum_data
+from hypermpc.systems.pendulum.swingup import SwingUp, SwingUpConfig
+from hypermpc.training import TrainConfig
+
+__all__ = ["PENDULUM_SYSTEM", "PAPER", "QUICK", "TINY"]
+
+_PAPER_PREDICTION = {
+    "const_s": (0.670, 0.00), "const_l": (0.588, 12.23), "hd_s": (28.766, -4195.94),
+    "hd_l": (0.626, 6.51), "res": (0.618, 7.77), "hyperpm": (0.447, 33.19),
+    "hyperpm_eac": (0.475, 29.11)}
+"""Table 1's prediction columns (and the EAC ablation table): error, improvement [%]."""
+_PAPER_MPC = {
+    "const_s": ("105.57 ± 10.96", 0.0, 0.05), "const_l": ("106.17 ± 1.92", 0.0, 0.15),
+    "hd_s": ("115.54 ± 10.08", 0.0, 0.45), "hd_l": ("85.92 ± 0.54", 0.0, 0.95),
+    "hyperpm": ("34.98 ± 7.21", 1.0, 0.0), "oracle": ("94.10 ± 1.24", 0.0, 0.0)}
+"""Table 1's MPC columns: cost, success rate, fraction of episodes with a solver failure."""
+
+_HYPERPM = HyperPMConfig(n_control_points=25, gru_size=4, features=8, hidden2=64,
+                         delta_max=1.0, sigma_robust=0.2, band=3, last_point_on_const=True)
+
+
+def _predictors(hyperpm: HyperPMConfig, batch: int | None = None) -> tuple[PredictorSpec, ...]:
+    """The paper's appendix tables; hl2, band and the batch sizes of the constant models
+    from the reference code."""
+    specs = (
+        PredictorSpec("const_l", "long", 128, init_from=None),
+        PredictorSpec("const_s", "single", 256, init_from=None),
+        PredictorSpec("hd_s", "single", 256, architecture=HyperDynamicsConfig(4, 512)),
+        PredictorSpec("hd_l", "long", 128, architecture=HyperDynamicsConfig(32, 128)),
+        PredictorSpec("res", "long", 128, architecture=ResidualConfig((16,), (1,))),
+        PredictorSpec("hyperpm", "long", 128, n_reg=0.05, architecture=hyperpm),
+        PredictorSpec("hyperpm_eac", "long", 128, n_reg=0.05,
+                      architecture=replace(hyperpm, use_planned_controls=False)))
+    return specs if batch is None else tuple(replace(s, batch_size=batch) for s in specs)
+
+
+_WINDOWS = dict(history=50, horizon=250, stride_train=5, stride_val=50, stride_test=25)
+PAPER = Preset("paper", train=TrainConfig(epochs=2000), predictors=_predictors(_HYPERPM),
+               n_episodes=360, **_WINDOWS)
+QUICK = Preset("quick", train=TrainConfig(epochs=40, steps_per_epoch=200, lr=5e-3,
+                                          lr_schedule="cosine"),
+               predictors=_predictors(replace(_HYPERPM, gru_size=16)), n_episodes=360,
+               steps={"const_l": (12, 100), "const_s": (15, 200), "hd_s": (15, 200)},
+               **_WINDOWS)
+"""8000 steps per long-horizon network model, a cosine decay from 5e-3, HyperPM's GRU 16."""
+TINY = Preset("tiny", history=20, horizon=40, stride_train=20, stride_val=40, stride_test=40,
+              train=TrainConfig(epochs=2, steps_per_epoch=5, lr=2e-3),
+              predictors=_predictors(_HYPERPM, batch=16), n_episodes=12)
+"""For tests: a few episodes, a short horizon, a handful of steps."""
+
+
+def _figures(ctx) -> list:
+    w = next(iter(ctx.evaluations.values()))["windows"]
+    contact = w.extras.get("contact", np.ones(w.states.shape[:2]))
+    # windows with the gears in contact about half of the time in 2–8 long phases, chosen
+    # without looking at any model's error
+    changes = np.abs(np.diff(contact, axis=1)).sum(axis=1)
+    score = np.abs(contact.mean(axis=1) - 0.5) + 0.5 * ((changes < 2) | (changes > 8))
+    chosen = pick_windows(score + 0.01 * changes, w.episode, 4)
+    labels = [f"test window {i} (episode {w.episode[i]}, start {w.start[i]})" for i in chosen]
+    paths = [rollout_figure(ctx, chosen, labels, margin=0.5)]
+    if "hyperpm" in ctx.evaluations:
+        paths.append(parameter_figure(ctx, "hyperpm", "hyperpm_parameters.png", chosen, labels,
+                                      contact[chosen], "gears in contact"))
+    return paths
+
+
+def _gear_ratio(ctx) -> dict | None:
+    """HyperPM's gr / θ_const averaged while the gears touch and while they do not."""
+    r = ctx.evaluations.get("hyperpm")
+    if r is None or "contact" not in r["windows"].extras:
+        return None
+    i = PENDULUM.parameter_index("gr")
+    ratio = r["theta_half"][:, ::2, i] / float(np.asarray(r["predictor"].theta_const)[i])
+    on = r["windows"].extras["contact"] > 0.5
+    return {"in_contact": float(ratio[on].mean()), "out_of_contact": float(ratio[~on].mean()),
+            "fraction_out_of_contact": float((~on).mean())}
+
+
+def _render_gear_ratio(gr: dict, results: dict) -> list[str]:
+    drops = gr["out_of_contact"] <= gr["in_contact"] - 0.1
+    return [f"HyperPM's gr / θ_const over the test windows: {gr['in_contact']:.3f} while the "
+            f"gears touch, {gr['out_of_contact']:.3f} while they do not "
+            f"({100 * gr['fraction_out_of_contact']:.0f} % of the samples). The paper's gr "
+            "drops towards 0 in free play: " + ("reproduced." if drops else "**not "
+                                                "reproduced** (docs/pendulum.md).")]
+
+
+SWINGUP = ClosedLoop(
+    name="swingup", title="Swing-up MPC (Table 1, MPC columns)", task=SwingUp,
+    settings={"quick": SwingUpConfig(), "paper": SwingUpConfig(),
+              "tiny": SwingUpConfig(n_nodes=30, episode_s=0.3, n_episodes=2)},
+    controllers=("const_s", "const_l", "hd_s", "hd_l", "hyperpm", "hyperpm_eac", "oracle"),
+    oracles=(Oracle("oracle", "const_l", {"backlash": False},
+                    {"quick": 100, "paper": 360, "tiny": 12}),),
+    options=(Option("--nodes", "MPC shooting intervals (× dt).", "n_nodes", int, 2),
+             Option("--seconds", "Episode length, s.", "episode_s", float, 0.01),
+             Option("--no-backlash", "Control the pendulum without backlash.", type=bool,
+                    apply=lambda settings, _: replace(settings, backlash_deg=None)),
+             Option("--method", "MPC solver.", "method", ("rti", "sqp", "ipopt")),
+             Option("--terminal-scale", "Terminal weight = this × Q (the paper: 10; the "
+                    "reference code: 350).", "terminal_scale", float, 0.0),
+             Option("--hard-torque-bound", "Hard |τ| ≤ 1 at every node (the paper's "
+                    "formulation) instead of the soft bound from node 2 on.", type=bool,
+                    apply=lambda settings, _: replace(settings, soft_torque=None)),
+             Option("--qp-accept-tol", "Take an unconverged QP step whose relative KKT "
+                    "residual is at most this (0: count it as a failure).", "qp_accept_tol",
+                    float, 0.0)),
+    paper={n: {"cost": c, "success": s, "failures": f} for n, (c, s, f) in _PAPER_MPC.items()},
+    checks=(Check("hyperpm", ">=", 0.9, metric="success_rate", paper=1.0),
+            Check("hyperpm", "<=", 0.05, metric="solver_failure_rate", paper=0.0),
+            *(Check(n, "<=", 0.2, metric="success_rate", paper=0.0)
+              for n in ("const_s", "const_l", "hd_l", "oracle"))),
+    figure=ClosedLoopFigure(channels=((0, "q [rad]"), (2, "τ [N m]")),
+                            target=(np.pi, None), target_period=(2 * np.pi, None),
+                            shade="contact", shade_label="gears apart"))
+
+PENDULUM_SYSTEM = System(
+    name="pendulum", title="Pendulum with backlash — long-horizon prediction and swing-up",
+    model=PENDULUM, state_weights=(1.0, 1.0),
+    presets={"quick": QUICK, "paper": PAPER, "tiny": TINY},
+    data=DataSource(generate=generate_pendulum_data, options=(
+        Option("--no-backlash", "Simulate the pendulum without backlash (sanity-check data).",
+               type=bool, apply=lambda kw, v: {**kw, "backlash": False}),
+        Option("--bang-bang-episodes", "This many more episodes with MPC-like bang-bang "
+               "torques (not in the paper; the first --episodes are unchanged).",
+               "bang_bang_episodes", int, 0))),
+    paper={n: {"error": e, "improvement": i} for n, (e, i) in _PAPER_PREDICTION.items()},
+    paper_title="Table 1, prediction columns; the EAC ablation table for `hyperpm_eac`",
+    description="MuJoCo pendulum with ±15° of gear backlash (SPEC §6), 10 s episodes under "
+    "random B-spline torques.",
+    checks=(Check("hyperpm", "<=", 0.8, "const_l", paper=0.760),
+            Check("hyperpm", "<", 1.0, "hd_l", paper=0.714)),
+    tasks=(SWINGUP,),
+    sections=(Section("hyperpm_gear_ratio_by_contact", "HyperPM's gear ratio and the gear "
+                      "contact", _gear_ratio, _render_gear_ratio),),
+    figures=_figures, docs="docs/pendulum.md")
