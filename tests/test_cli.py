@@ -1,6 +1,7 @@
 """The command line end to end on tiny settings: generate, train, resume, evaluate, reproduce."""
 
 import json
+import warnings
 
 import pytest
 from click.testing import CliRunner
@@ -242,10 +243,18 @@ def test_divergence_exits_with_3_and_keeps_the_run(runner, tmp_path):
     for episode in episodes:  # an absurd velocity in every episode: the rollouts overflow
         episode.states[50, 1] = 1e30
     save_dataset(tmp_path / "bad", episodes, data.schema)
-    with pytest.warns(DataWarning, match="dq"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", DataWarning)  # the suite turns warnings into errors
         result = runner.invoke(main, ["train", "pendulum", "--model", "const_l", "--data",
                                       str(tmp_path / "bad"), "--out", str(tmp_path / "run"),
                                       "--preset", "tiny"])
     assert result.exit_code == 3, result.output
+    assert "warning: " in result.output and "column 'dq'" in result.output
     assert "diverged" in result.output and "--lr" not in result.output
     assert json.loads((tmp_path / "run" / "history.json").read_text())["status"] == "diverged"
+    # --strict rejects the log before any training, naming the column
+    result = runner.invoke(main, ["--strict", "train", "pendulum", "--model", "const_l",
+                                  "--data", str(tmp_path / "bad"), "--out",
+                                  str(tmp_path / "strict"), "--preset", "tiny"])
+    assert result.exit_code == 2 and "'dq'" in result.output, result.output
+    assert not (tmp_path / "strict" / "config.json").exists()

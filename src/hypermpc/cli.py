@@ -48,7 +48,7 @@ def _user_errors(fn):
     def wrapper(*args, **kwargs):
         from hypermpc._io import LockedError
         from hypermpc._refs import ObjectReferenceError
-        from hypermpc.data import DataError
+        from hypermpc.data import DataError, DataWarning
         from hypermpc.experiment import ChoiceError
         from hypermpc.models import ModelError
         from hypermpc.training.checkpoint import CheckpointError
@@ -58,7 +58,7 @@ def _user_errors(fn):
             return fn(*args, **kwargs)
         except TrainingDiverged as exc:
             _fail(str(exc), EXIT_DIVERGED)
-        except (DataError, CheckpointError, LockedError, ChoiceError, ModelError,
+        except (DataError, DataWarning, CheckpointError, LockedError, ChoiceError, ModelError,
                 ObjectReferenceError, ValueError) as exc:
             _fail(str(exc))
         except MemoryError:
@@ -157,15 +157,29 @@ def _choice(values) -> click.ParamType:
     return click.Choice(list(values)) if values else click.STRING
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    click.echo(f"warning: {message}", err=True)
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="hypermpc")
-def main() -> None:
+@click.option("--strict", is_flag=True,
+              help="Treat implausible values in logs (a value orders of magnitude beyond its "
+              "channel's scale) as errors instead of warnings.")
+def main(strict: bool) -> None:
     """HyperPM and HyperMPC: learn trajectories of an analytic model's parameters.
 
     Typical use: generate (or bring) data, train predictors, evaluate them, run one in
     closed loop, or reproduce a paper experiment with one command. `hypermpc systems`
     lists the systems, their presets, predictors and tasks.
     """
+    import warnings
+
+    from hypermpc.data import DataWarning
+
+    warnings.showwarning = _show_warning
+    if strict:
+        warnings.simplefilter("error", DataWarning)
 
 
 @main.command()
@@ -189,7 +203,7 @@ def _generate_params(system) -> list[click.Parameter]:
 @_system_arg
 @click.option("--out", "out_dir", required=True, type=click.Path(),
               help="Folder for episodes.parquet and schema.json.")
-@click.option("--episodes", type=click.IntRange(min=1, max=1_000_000), default=None,
+@click.option("--episodes", type=click.IntRange(min=1), default=None,
               help="Number of episodes [default: the quick preset's].")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
 @click.option("--overwrite", is_flag=True, help="Replace a dataset already in --out.")
@@ -200,8 +214,7 @@ def generate(ctx, system: str, out_dir: str, episodes: int | None, seed: int,
     """Simulate a dataset for SYSTEM (episodes.parquet + schema.json, the user-data format)."""
     import time
 
-    from hypermpc._io import FolderLock
-    from hypermpc.data.folder import prepare_dataset_folder
+    from hypermpc.data.folder import generated_dataset
 
     sysdef = ctx.meta["system"]
     if sysdef.data.generate is None:
@@ -211,9 +224,8 @@ def generate(ctx, system: str, out_dir: str, episodes: int | None, seed: int,
     n = episodes or sysdef.preset("quick").n_episodes
     out = _writable_folder(out_dir)
     t0 = time.perf_counter()
-    with FolderLock(out, "dataset"):
-        prepare_dataset_folder(out, overwrite)
-        path = sysdef.data.generate(out, n, seed, **options)
+    path, _ = generated_dataset(out, sysdef.data.generate, n, seed, options,
+                                overwrite=overwrite, reuse=False)
     total = n + options.get("bang_bang_episodes", 0)
     click.echo(f"wrote {total} episodes to {path} in {time.perf_counter() - t0:.1f} s")
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from hypermpc._env import environment
 from hypermpc._io import LOCK_FILE, FolderLock, atomic_write_json, atomic_write_text
 from hypermpc.data import DataError, Dataset
+from hypermpc.data.folder import generated_dataset
 from hypermpc.evaluation.figures import plot_learning_curves
 from hypermpc.evaluation.metrics import paired_win_rate
 from hypermpc.evaluation.report import prediction_section
@@ -108,11 +109,9 @@ def _train_job(system_ref: str, name: str, spec_name: str, data_path: str, run_d
 
 
 def _generate_job(system_ref: str, out_dir: str, n_episodes: int, seed: int,
-                  options: dict) -> str:
-    generate = get_system(system_ref).data.generate
-    with FolderLock(out_dir, "dataset"):
-        if not (Path(out_dir) / "schema.json").exists():
-            generate(out_dir, n_episodes, seed, **options)
+                  options: dict, overwrite: bool) -> str:
+    generated_dataset(out_dir, get_system(system_ref).data.generate, n_episodes, seed,
+                      options, overwrite=overwrite)
     return out_dir
 
 
@@ -125,22 +124,22 @@ def _control_job(system_ref: str, task_name: str, preset_name: str, controller: 
 
 # --- the pipeline ------------------------------------------------------------------------
 
-def resolve_data(system: System, preset: Preset, out: Path, data_path, seed: int, log
-                 ) -> Path:
-    """The data to use: given, generated into ``out/data`` (once), or the system's default."""
+def resolve_data(system: System, preset: Preset, out: Path, data_path, seed: int, log,
+                 overwrite: bool = False) -> Path:
+    """The data to use: given, generated into ``out/data`` (kept when it was generated with
+    the same episodes and seed), or the system's default."""
     if data_path is not None:
         path = Path(data_path)
         if not path.exists():
             raise DataError(f"--data {path}: no such file or folder")
         return path
     if system.data.generate is not None:
-        path = out / "data"
-        if not (path / "schema.json").exists():
-            log(f"generating {preset.n_episodes} episodes ...")
-            t0 = time.perf_counter()
-            with FolderLock(path, "dataset"):
-                system.data.generate(path, preset.n_episodes, seed)
-            log(f"  done in {time.perf_counter() - t0:.1f} s -> {path}")
+        log(f"data: {preset.n_episodes} episodes, seed {seed} -> {out / 'data'}")
+        t0 = time.perf_counter()
+        path, generated = generated_dataset(out / "data", system.data.generate,
+                                            preset.n_episodes, seed, {}, overwrite=overwrite)
+        log(f"  {'generated' if generated else 'kept the same earlier dataset'} in "
+            f"{time.perf_counter() - t0:.1f} s")
         return path
     found = system.data.default_path() if system.data.default_path else None
     if found is None:
@@ -165,7 +164,7 @@ def _control_cost(task) -> float:
 
 
 def _jobs(system: System, preset: Preset, out: Path, data_path: Path, seed: int,
-          reuse: bool, verbose: bool) -> list[Job]:
+          reuse: bool, overwrite: bool, verbose: bool) -> list[Job]:
     runs = out / "runs"
     ref, pname = system.ref, preset.name
     jobs = []
@@ -190,8 +189,8 @@ def _jobs(system: System, preset: Preset, out: Path, data_path: Path, seed: int,
                 data = out / f"data_{oracle.name}"
                 episodes = oracle.episodes.get(pname, preset.n_episodes)
                 jobs.append(Job(f"data:{oracle.name}", _generate_job,
-                                (ref, str(data), episodes, seed + 1, dict(oracle.data)),
-                                cost=0.6 * episodes))
+                                (ref, str(data), episodes, seed + 1, dict(oracle.data),
+                                 overwrite), cost=0.6 * episodes))
                 jobs.append(Job(after, _train_job,
                                 (ref, f"{oracle.name}_base", base, str(data), str(run_dir),
                                  pname, seed, None, reuse, verbose),
@@ -244,7 +243,7 @@ def reproduce(system: System, preset_name: str, out: str | Path, *, data_path=No
     workers = default_workers() if workers is None else workers
     with FolderLock(out, "experiment folder"):
         _check_out(out, reuse_runs, overwrite)
-        data_path = resolve_data(system, preset, out, data_path, seed, log)
+        data_path = resolve_data(system, preset, out, data_path, seed, log, overwrite)
         dataset, split = load_system_data(system, data_path, preset)
         t_data = time.perf_counter()
         log(f"{system.name}: {len(preset.predictors)} predictors"
@@ -252,7 +251,7 @@ def reproduce(system: System, preset_name: str, out: str | Path, *, data_path=No
                       for t in system.tasks) + f", {workers} processes")
         with JobPool(workers, log) as pool:
             outcomes = pool.run(_jobs(system, preset, out, data_path, seed, reuse_runs,
-                                      verbose), on_done=_reporter(log))
+                                      overwrite, verbose), on_done=_reporter(log))
         t_pool = time.perf_counter()
         payload = _assemble(system, preset, out, data_path, dataset, split, seed, outcomes,
                             log)

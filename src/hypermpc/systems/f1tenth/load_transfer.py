@@ -48,10 +48,9 @@ drawn for reference in the figure and compared with the fitted one (not a measur
 
 SAVGOL_WINDOW = 41
 """Savitzky–Golay window for ``v̇_x`` [samples]: 0.41 s at 100 Hz. With order 3 its
-derivative passes 93 % at 2 Hz, 72 % at 3 Hz and 6 % at 5 Hz. The spectrum of a_x on the
-*training* runs has the driving content below 2 Hz and a narrow peak at ≈ 5 Hz (a vibration
-of the car or the motion capture) that HyperPM's 8-point parameter spline over 0.85 s
-(knots ≈ 0.17 s apart, ≈ 3 Hz resolution) cannot follow, so the filter removes it."""
+derivative passes 93 % at 2 Hz, 72 % at 3 Hz and 6 % at 5 Hz: it keeps the driving content
+and removes what HyperPM's 8-point parameter spline over 0.85 s cannot follow (why this
+window: ``docs/f1tenth.md``)."""
 SAVGOL_ORDER = 3
 """Polynomial order of the Savitzky–Golay fit (exact for cubic signals)."""
 
