@@ -24,12 +24,15 @@ class Variable:
         unit: SI unit, e.g. ``"rad"``.
         angle: True for angles (fed to networks as sin/cos, errors may be wrapped).
         description: free text for ``--help`` and reports.
+        feature: False keeps the channel out of the networks' history input (the drone's
+            position, which its dynamics do not depend on and which drifts without bound).
     """
 
     name: str
     unit: str
     angle: bool = False
     description: str = ""
+    feature: bool = True
 
 
 @dataclass(frozen=True)
@@ -40,9 +43,15 @@ class Parameter:
         name: identifier.
         unit: SI unit.
         nominal: initial guess θ_init (not the true value).
-        learnable: whether training (and HyperPM) may change it.
+        learnable: whether training may change its constant value θ_const.
         positive: whether it must stay > 0 (log-parametrised in constant models).
         description: free text.
+        varies: whether HyperPM and HyperDynamics may vary it over time (default: when it
+            is learnable). The drone's drag and inertias are fitted as constants only, its
+            frame forces vary.
+        additive: its variation is additive, ``θ = θ_const + Δ_max·tanh(·)`` in the unit of
+            the parameter (zero-centred quantities such as a force), instead of HyperPM's
+            relative ``θ_const·(1 + Δ_max·tanh(·))``.
     """
 
     name: str
@@ -51,6 +60,8 @@ class Parameter:
     learnable: bool = True
     positive: bool = False
     description: str = ""
+    varies: bool | None = None
+    additive: bool = False
 
     def __post_init__(self) -> None:
         if self.positive and not self.nominal > 0:
@@ -58,6 +69,11 @@ class Parameter:
                 f"parameter {self.name!r} is flagged positive but its nominal value is "
                 f"{self.nominal}; give a positive nominal value or drop positive=True"
             )
+        if self.varies is None:
+            object.__setattr__(self, "varies", self.learnable)
+        if self.additive and self.positive:
+            raise ValueError(f"parameter {self.name!r}: an additive (zero-centred) parameter "
+                             "cannot be positive")
 
 
 DynamicsFn = Callable[[Any, Any, Any, Any], Any]
@@ -131,6 +147,15 @@ class DynamicsModel:
     @property
     def positive_mask(self) -> np.ndarray:
         return np.array([p.positive for p in self.parameters], dtype=bool)
+
+    @property
+    def varying_indices(self) -> tuple[int, ...]:
+        """Indices of the parameters HyperPM and HyperDynamics predict over time."""
+        return tuple(i for i, p in enumerate(self.parameters) if p.varies)
+
+    @property
+    def additive_mask(self) -> np.ndarray:
+        return np.array([p.additive for p in self.parameters], dtype=bool)
 
     def parameter_index(self, name: str) -> int:
         try:

@@ -31,6 +31,9 @@ class ResidualSpec:
         control_scale: divisor per control.
         init_scale: factor on the default (Kaiming-uniform) initialisation (reference: 0.1).
         seed: seed of the initial weights.
+        inputs: indices of the states fed to the network (None: all; the drone's leaves out
+            the position, which the dynamics do not depend on).
+        use_controls: feed the controls to the network too.
     """
 
     hidden: tuple[int, ...] = (16,)
@@ -39,14 +42,24 @@ class ResidualSpec:
     control_scale: tuple[float, ...] = ()
     init_scale: float = 0.1
     seed: int = 0
+    inputs: tuple[int, ...] | None = None
+    use_controls: bool = True
 
     def __post_init__(self) -> None:
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"hidden widths must be >= 1, got {self.hidden}")
 
 
+def _inputs(base: DynamicsModel, spec: ResidualSpec) -> list[int]:
+    inputs = list(range(base.nx)) if spec.inputs is None else list(spec.inputs)
+    if any(i < 0 or i >= base.nx for i in inputs):
+        raise ValueError(f"ResidualSpec.inputs {spec.inputs} must index the {base.nx} states")
+    return inputs
+
+
 def _layer_sizes(base: DynamicsModel, spec: ResidualSpec) -> list[int]:
-    n_in = sum(2 if v.angle else 1 for v in base.states) + base.nu
+    n_in = sum(2 if base.states[i].angle else 1 for i in _inputs(base, spec))
+    n_in += base.nu if spec.use_controls else 0
     return [n_in, *spec.hidden, len(spec.outputs)]
 
 
@@ -60,19 +73,28 @@ def _initial_weights(sizes: Sequence[int], spec: ResidualSpec) -> np.ndarray:
     return spec.init_scale * np.concatenate(flat)
 
 
-def residual_model(base: DynamicsModel, theta_nominal: np.ndarray, spec: ResidualSpec
+def residual_model(base: DynamicsModel, theta_nominal: np.ndarray, spec: ResidualSpec,
+                   *, weights: np.ndarray | None = None, train: str = "network"
                    ) -> DynamicsModel:
     """Build ``f_res(x, u, θ) = f(x, u, θ_nom) + [0 …, NN(x, u), … 0]``.
 
     Args:
         base: the analytic model.
-        theta_nominal: ``[P_base]`` fixed physical parameters (e.g. trained ``const_l``).
+        theta_nominal: ``[P_base]`` physical parameters (e.g. trained ``const_l``).
         spec: network layout and input scaling.
+        weights: the network's flattened weights (default: a fresh initialisation).
+        train: ``"network"`` — the weights are learnable and the physical parameters fixed
+            (the ``res`` baseline); ``"varying"`` — the weights are fixed (a trained ``res``
+            network) and the base parameters that vary stay learnable and varying, so that
+            HyperPM or HyperDynamics predict them on top of the residual model (the drone's
+            ``hyperpm_res``, ``hd_l_res``).
 
     Returns:
-        A model whose parameters are the base parameters (not learnable) followed by the
-        flattened network weights ``[W_0 (row-major out×in), b_0, W_1, b_1, …]``.
+        A model whose parameters are the base parameters followed by the flattened network
+        weights ``[W_0 (row-major out×in), b_0, W_1, b_1, …]``.
     """
+    if train not in ("network", "varying"):
+        raise ValueError(f"train must be 'network' or 'varying', got {train!r}")
     theta_nominal = base.check_theta(theta_nominal, "theta_nominal")
     if len(spec.state_scale) != base.nx or len(spec.control_scale) != base.nu:
         raise ValueError(
@@ -82,18 +104,24 @@ def residual_model(base: DynamicsModel, theta_nominal: np.ndarray, spec: Residua
     if any(i < 0 or i >= base.nx for i in spec.outputs):
         raise ValueError(f"ResidualSpec.outputs {spec.outputs} must index the {base.nx} states")
     sizes = _layer_sizes(base, spec)
-    weights = _initial_weights(sizes, spec)
+    fresh = _initial_weights(sizes, spec)
+    if weights is None:
+        weights = fresh
+    elif np.shape(weights) != fresh.shape:
+        raise ValueError(f"weights: the network {sizes} has {fresh.size} weights, got "
+                         f"{np.size(weights)}")
     n_base = base.n_params
-    angles = [v.angle for v in base.states]
+    inputs = _inputs(base, spec)
 
     def dynamics(ops, x, u, theta):
         feats = []
-        for i, is_angle in enumerate(angles):
-            if is_angle:
+        for i in inputs:
+            if base.states[i].angle:
                 feats += [ops.sin(x[i]), ops.cos(x[i])]
             else:
                 feats.append(x[i] / spec.state_scale[i])
-        feats += [u[j] / spec.control_scale[j] for j in range(base.nu)]
+        if spec.use_controls:
+            feats += [u[j] / spec.control_scale[j] for j in range(base.nu)]
         h = ops.stack(feats)
         offset = n_base
         for layer, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
@@ -110,11 +138,15 @@ def residual_model(base: DynamicsModel, theta_nominal: np.ndarray, spec: Residua
             rows.append(xdot[i] + h[spec.outputs.index(i)] if i in spec.outputs else xdot[i])
         return ops.stack(rows)
 
+    keep = train == "varying"
     params = tuple(
-        Parameter(p.name, p.unit, float(v), learnable=False, positive=p.positive,
-                  description=f"{p.description} (fixed in the residual model)")
+        Parameter(p.name, p.unit, float(v), learnable=keep and p.varies, positive=p.positive,
+                  description=p.description if keep and p.varies
+                  else f"{p.description} (fixed in the residual model)",
+                  varies=keep and p.varies, additive=p.additive)
         for p, v in zip(base.parameters, theta_nominal, strict=True)
-    ) + tuple(Parameter(f"nn{k}", "-", float(w)) for k, w in enumerate(weights))
+    ) + tuple(Parameter(f"nn{k}", "-", float(w), learnable=not keep, varies=False)
+              for k, w in enumerate(np.asarray(weights, dtype=float)))
     return DynamicsModel(
         name=f"{base.name}_residual",
         states=base.states,

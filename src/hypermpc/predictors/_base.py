@@ -71,17 +71,21 @@ class HistoryNormaliser(eqx.Module):
     """Turns raw history rows into network features (reference §1.9).
 
     Angles become ``(sin, cos)``; other states and controls are divided by a per-channel
-    scale (the maximum |value| of the training set, stored with the checkpoint).
+    scale (the maximum |value| of the training set, stored with the checkpoint); states
+    whose ``Variable.feature`` is False are left out.
     """
 
     angle_mask: tuple[bool, ...] = eqx.field(static=True)
     state_scale: Frozen
     control_scale: Frozen
+    feature_mask: tuple[bool, ...] = eqx.field(static=True, default=())
 
-    def __init__(self, angle_mask, state_scale, control_scale):
+    def __init__(self, angle_mask, state_scale, control_scale, feature_mask=None):
         self.angle_mask = tuple(bool(a) for a in angle_mask)
         self.state_scale = Frozen(np.asarray(state_scale, dtype=np.float32))
         self.control_scale = Frozen(np.asarray(control_scale, dtype=np.float32))
+        self.feature_mask = (tuple(True for _ in self.angle_mask) if feature_mask is None
+                             else tuple(bool(f) for f in feature_mask))
 
     @classmethod
     def fit(cls, model: DynamicsModel, states: np.ndarray, controls: np.ndarray
@@ -91,17 +95,22 @@ class HistoryNormaliser(eqx.Module):
         c = np.abs(np.asarray(controls)).reshape(-1, model.nu).max(axis=0)
         angle = np.array([v.angle for v in model.states])
         s = np.where(angle, 1.0, s)
-        return cls(angle, np.where(s > 0, s, 1.0), np.where(c > 0, c, 1.0))
+        return cls(angle, np.where(s > 0, s, 1.0), np.where(c > 0, c, 1.0),
+                   [v.feature for v in model.states])
 
     @property
     def n_features(self) -> int:
-        return sum(2 if a else 1 for a in self.angle_mask) + self.control_scale.value.shape[0]
+        states = sum(2 if a else 1 for a, f in zip(self.angle_mask, self.feature_mask,
+                                                   strict=True) if f)
+        return states + self.control_scale.value.shape[0]
 
     def __call__(self, states: jax.Array, controls: jax.Array) -> jax.Array:
         """``states [T, nx]``, ``controls [T, nu]`` -> features ``[T, n_features]``."""
         feats = []
         scale = self.state_scale.value
         for i, is_angle in enumerate(self.angle_mask):
+            if not self.feature_mask[i]:
+                continue
             if is_angle:
                 feats += [jnp.sin(states[:, i]), jnp.cos(states[:, i])]
             else:

@@ -33,6 +33,7 @@ class HyperDynamicsPredictor(Predictor):
     layers: tuple[eqx.nn.Linear, ...]
     theta_base: Frozen
     learnable: Frozen
+    varying: tuple[int, ...] = eqx.field(static=True, default=())
     n_control_points: int = eqx.field(static=True, default=1)
 
     def __init__(self, model: DynamicsModel, normaliser: HistoryNormaliser,
@@ -44,7 +45,8 @@ class HyperDynamicsPredictor(Predictor):
         self.normaliser = normaliser
         keys = jax.random.split(key, mlp_layers + 1)
         self.encoder = GRUEncoder(normaliser.n_features, gru_size, key=keys[0])
-        sizes = [gru_size] + [mlp_width] * (mlp_layers - 1) + [model.n_params]
+        self.varying = model.varying_indices
+        sizes = [gru_size] + [mlp_width] * (mlp_layers - 1) + [len(self.varying)]
         layers = []
         for k, (n_in, n_out) in zip(keys[1:], zip(sizes[:-1], sizes[1:], strict=True),
                                     strict=True):
@@ -67,6 +69,11 @@ class HyperDynamicsPredictor(Predictor):
         h = self.encoder(self.normaliser(history_states, history_controls))
         for lin in self.layers[:-1]:
             h = jax.nn.relu(lin(h))
-        delta = jnp.where(self.learnable.value, self.layers[-1](h), 0.0)
+        out = self.layers[-1](h)
+        if len(self.varying) == self.model.n_params:
+            delta = jnp.where(self.learnable.value, out, 0.0)
+        else:  # only the parameters the model lets vary get an output
+            delta = jnp.zeros(self.model.n_params, out.dtype).at[jnp.asarray(self.varying)].set(
+                out)
         theta = (self.theta_base.value + delta)[None, :]
         return theta, jnp.zeros_like(theta)

@@ -7,9 +7,13 @@ The network of the paper's appendix and reference §1.6 (``CausalHyperModel2``):
     l   = flatten(fit(planned controls) ⊙ noise)        [n·nu]  control-point-major
     m1  = tanh(M1 ⊙ W1 · l + W_h1 a1 + b_h1)            [n·f]   M1 block-causal
     a2  = tanh(W_12 a1 + b_12)                          [hl2]
-    o   = M2 ⊙ W2 · m1 + W_h2 a2 + b_h2                 [n·P]   M2 block-causal
-    Δ   = 1 + Δ_max · tanh(o)                           [n, P]
+    o   = M2 ⊙ W2 · m1 + W_h2 a2 + b_h2                 [n·V]   M2 block-causal
+    Δ   = 1 + Δ_max · tanh(o)                           [n, V]
     θ_i = θ_const · Δ_i                                 (θ_const = exp(c) if positive)
+
+for the V parameters the model lets vary (every learnable one by default); the others stay
+at θ_const. A parameter flagged ``additive`` (a zero-centred force, SPEC §4's drone
+exception) varies as ``θ_i = θ_const + Δ_max · tanh(o)`` in its own unit instead.
 
 The noise multiplies every control point except the first by ``N(1, σ_robust)`` and is
 applied in training only. ``W1, W2, W_12, W_h2 ~ N(0, 0.001²)`` with zero biases, so at
@@ -105,6 +109,7 @@ class HyperPMPredictor(Predictor):
     sigma_robust: float = eqx.field(static=True)
     last_point_on_const: bool = eqx.field(static=True)
     use_planned_controls: bool = eqx.field(static=True)
+    varying: tuple[int, ...] = eqx.field(static=True)
     normaliser: HistoryNormaliser
     encoder: GRUEncoder
     upscale: eqx.nn.Linear
@@ -118,6 +123,7 @@ class HyperPMPredictor(Predictor):
     initial_raw: Frozen
     positive: Frozen
     learnable: Frozen
+    additive: Frozen
 
     def __init__(self, model: DynamicsModel, normaliser: HistoryNormaliser,
                  theta_const: np.ndarray, *, horizon: int, n_control_points: int,
@@ -128,7 +134,12 @@ class HyperPMPredictor(Predictor):
             raise ValueError(f"delta_max must be > 0, got {delta_max}")
         if sigma_robust < 0:
             raise ValueError(f"sigma_robust must be >= 0, got {sigma_robust}")
-        n, P, nu = n_control_points, model.n_params, model.nu
+        n, nu = n_control_points, model.nu
+        self.varying = model.varying_indices
+        P = len(self.varying)
+        if P == 0:
+            raise ValueError(f"model {model.name!r} has no parameter that may vary; HyperPM "
+                             "needs at least one (Parameter(varies=True))")
         self.model = model
         self.n_control_points = n
         self.delta_max = float(delta_max)
@@ -151,6 +162,7 @@ class HyperPMPredictor(Predictor):
         self.initial_raw = Frozen(raw)
         self.positive = Frozen(model.positive_mask)
         self.learnable = Frozen(model.learnable_mask)
+        self.additive = Frozen(model.additive_mask[list(self.varying)])
 
     @property
     def horizon(self) -> int:
@@ -175,8 +187,9 @@ class HyperPMPredictor(Predictor):
 
     def deltas(self, history_states, history_controls, planned_controls, *, key=None,
                training=False):
-        """Relative factors Δ ``[n, P]`` with ``θ_i = θ_const ⊙ Δ_i``."""
-        n, P = self.n_control_points, self.model.n_params
+        """Relative factors Δ ``[n, V]`` of the varying parameters (``θ_i = θ_const ⊙ Δ_i``);
+        for additive parameters ``Δ − 1`` is the amount added."""
+        n, P = self.n_control_points, len(self.varying)
         h = self.encoder(self.normaliser(history_states, history_controls))
         a1 = jnp.tanh(self.upscale(h))
         pre1 = self.hist1(a1)
@@ -189,10 +202,18 @@ class HyperPMPredictor(Predictor):
         delta = 1.0 + self.delta_max * jnp.tanh(out)
         if self.last_point_on_const:
             delta = delta.at[-1].set(1.0)
-        return jnp.where(self.learnable.value, delta, 1.0)
+        return delta
 
     def __call__(self, history_states, history_controls, planned_controls, *, key=None,
                  training=False):
         delta = self.deltas(history_states, history_controls, planned_controls, key=key,
                             training=training)
-        return self.theta_const[None, :] * delta, delta - 1.0
+        theta_const = self.theta_const
+        if len(self.varying) == self.model.n_params and not self.model.additive_mask.any():
+            return theta_const[None, :] * delta, delta - 1.0  # every parameter relative
+        index = jnp.asarray(self.varying)
+        base = theta_const[index][None, :]
+        deviation = delta - 1.0
+        varying = jnp.where(self.additive.value, base + deviation, base * delta)
+        theta = jnp.broadcast_to(theta_const, (delta.shape[0], theta_const.shape[0]))
+        return theta.at[:, index].set(varying), deviation

@@ -67,10 +67,13 @@ class HyperPMConfig:
 
 @dataclass(frozen=True)
 class ResidualConfig:
-    """Residual network hidden widths (activation tanh)."""
+    """Residual network: hidden widths (tanh), the state derivatives it corrects, the states
+    it reads (None: all) and whether it reads the controls."""
 
     hidden: tuple[int, ...] = (16,)
     outputs: tuple[int, ...] = (1,)
+    inputs: tuple[int, ...] | None = None
+    use_controls: bool = True
 
 
 Architecture = HyperDynamicsConfig | HyperPMConfig | ResidualConfig | None
@@ -89,6 +92,10 @@ class PredictorSpec:
         init_from: name of the predictor whose trained θ initialises this one (θ_const,
             θ_base or the residual's fixed nominal parameters), or None for the model's
             nominal values.
+        residual: for a HyperPM or HyperDynamics predictor, predict the varying parameters
+            of the residual model (this network layout) whose trained weights come from
+            ``init_from`` (a ``res`` run), the network frozen — the drone's
+            ``hyperpm_res``/``hd_l_res``. None: the analytic model itself.
     """
 
     name: str
@@ -98,6 +105,7 @@ class PredictorSpec:
     architecture: Architecture = None
     init_from: str | None = "const_l"
     extra: dict[str, Any] = field(default_factory=dict)
+    residual: ResidualConfig | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in ("single", "long"):
@@ -106,6 +114,10 @@ class PredictorSpec:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
         if self.n_reg < 0:
             raise ValueError(f"n_reg must be >= 0, got {self.n_reg}")
+        if self.residual is not None and (self.init_from is None or isinstance(
+                self.architecture, ResidualConfig | type(None))):
+            raise ValueError(f"{self.name}: residual= needs a HyperPM or HyperDynamics "
+                             "architecture and init_from naming the trained res run")
 
     @property
     def kind(self) -> str:
@@ -125,9 +137,14 @@ class PredictorSpec:
         arch_cls = {"hyperdynamics": HyperDynamicsConfig, "hyperpm": HyperPMConfig,
                     "residual": ResidualConfig, "constant": None}[kind]
         if arch_cls is not None:
-            arch = arch_cls(**{k: tuple(v) if isinstance(v, list) else v
-                               for k, v in arch.items()})
-        return cls(architecture=arch, **data)
+            arch = _config(arch_cls, arch)
+        residual = data.pop("residual", None)
+        residual = None if residual is None else _config(ResidualConfig, residual)
+        return cls(architecture=arch, residual=residual, **data)
+
+
+def _config(cls, values: dict):
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 
 def build_predictor(spec: PredictorSpec, model: DynamicsModel, normaliser: HistoryNormaliser,
@@ -163,7 +180,25 @@ def float_dtype(module):
     return jnp.float32
 
 
+def _residual_spec(config: ResidualConfig, normaliser: HistoryNormaliser, key) -> ResidualSpec:
+    return ResidualSpec(
+        hidden=config.hidden, outputs=config.outputs, inputs=config.inputs,
+        use_controls=config.use_controls,
+        state_scale=tuple(np.asarray(normaliser.state_scale.value, dtype=float).tolist()),
+        control_scale=tuple(np.asarray(normaliser.control_scale.value, dtype=float).tolist()),
+        seed=int(jax.random.randint(key, (), 0, 2**31 - 1)))
+
+
 def _build(spec, model, normaliser, horizon, theta_init, key) -> Predictor:
+    if spec.residual is not None:
+        if theta_init is None:
+            raise ValueError(f"{spec.name}: predicting on the residual model needs the trained "
+                             f"{spec.init_from!r} run's parameters (theta_init / --init)")
+        full = np.asarray(theta_init, dtype=float)
+        n = model.n_params
+        model = residual_model(model, full[:n], _residual_spec(spec.residual, normaliser, key),
+                               weights=full[n:], train="varying")
+        theta_init = full
     theta = model.nominal if theta_init is None else model.check_theta(theta_init,
                                                                        "theta_init")
     arch = spec.architecture
@@ -181,11 +216,6 @@ def _build(spec, model, normaliser, horizon, theta_init, key) -> Predictor:
             last_point_on_const=arch.last_point_on_const,
             use_planned_controls=arch.use_planned_controls, key=key)
     if isinstance(arch, ResidualConfig):
-        scales = np.asarray(normaliser.state_scale.value, dtype=float)
-        res_spec = ResidualSpec(
-            hidden=arch.hidden, outputs=arch.outputs, state_scale=tuple(scales.tolist()),
-            control_scale=tuple(np.asarray(normaliser.control_scale.value,
-                                           dtype=float).tolist()),
-            seed=int(jax.random.randint(key, (), 0, 2**31 - 1)))
-        return ConstantPredictor(residual_model(model, theta, res_spec))
+        return ConstantPredictor(residual_model(model, theta, _residual_spec(arch, normaliser,
+                                                                             key)))
     raise TypeError(f"unknown architecture {type(arch).__name__}")

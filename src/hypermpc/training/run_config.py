@@ -39,15 +39,18 @@ class NormaliserConfig:
     angle_mask: tuple[bool, ...]
     state_scale: tuple[float, ...]
     control_scale: tuple[float, ...]
+    feature_mask: tuple[bool, ...] | None = None
 
     @classmethod
     def of(cls, normaliser: HistoryNormaliser) -> NormaliserConfig:
         return cls(tuple(normaliser.angle_mask),
                    tuple(np.asarray(normaliser.state_scale.value).tolist()),
-                   tuple(np.asarray(normaliser.control_scale.value).tolist()))
+                   tuple(np.asarray(normaliser.control_scale.value).tolist()),
+                   tuple(normaliser.feature_mask))
 
     def build(self) -> HistoryNormaliser:
-        return HistoryNormaliser(self.angle_mask, self.state_scale, self.control_scale)
+        return HistoryNormaliser(self.angle_mask, self.state_scale, self.control_scale,
+                                 self.feature_mask)
 
 
 @dataclass(frozen=True)
@@ -153,7 +156,7 @@ class RunConfig:
         try:
             raw["predictor"] = PredictorSpec.from_dict(raw["predictor"])
             raw["normaliser"] = NormaliserConfig(
-                **{k: tuple(v) for k, v in raw["normaliser"].items()})
+                **{k: None if v is None else tuple(v) for k, v in raw["normaliser"].items()})
             raw["train"] = TrainConfig(**raw["train"])
             raw["schema"] = DatasetSchema.from_dict(raw["schema"], f"{source} (schema)")
             raw["split"] = {k: tuple(str(i) for i in v) for k, v in raw["split"].items()}
