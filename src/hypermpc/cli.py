@@ -377,13 +377,16 @@ def _control_params(system) -> list[click.Parameter]:
               "[default: the preset's].")
 @click.option("--oracle", "oracle", is_flag=False, flag_value="oracle", default=None,
               help="Run the task's oracle (default name: oracle) on the run's θ_const.")
+@click.option("--data", "data_path", type=click.Path(exists=True), default=None,
+              help="For a task whose episodes come from data (tracking): the data [default: "
+              "the data the run was trained on].")
 @click.option("--force", is_flag=True, help="Control with a run that diverged or never "
               "improved on its initial weights.")
 @click.option("--overwrite", is_flag=True, help="Replace a control.json already in --out.")
 @click.pass_context
 @_user_errors
-def control(ctx, system, run_dir, out_dir, episodes, seed, oracle, force, overwrite, task,
-            preset, **extra):
+def control(ctx, system, run_dir, out_dir, episodes, seed, oracle, data_path, force, overwrite,
+            task, preset, **extra):
     """Closed loop with HyperMPC: a trained predictor feeds stage-wise θ to the MPC."""
     from dataclasses import replace
 
@@ -398,7 +401,7 @@ def control(ctx, system, run_dir, out_dir, episodes, seed, oracle, force, overwr
         settings = replace(settings, seed=seed)
     out = _writable_folder(out_dir)
     report = run_control(sysdef, decl, settings, run_dir, out, oracle=oracle, force=force,
-                         overwrite=overwrite, log=_echo)
+                         overwrite=overwrite, data_path=data_path, log=_echo)
     s = report["mpc"][report["controller"]]
     click.echo(f"{report['controller']}: cost {s['cost_mean']:.2f} ± {s['cost_std']:.2f}, "
                f"success {100 * s['success_rate']:.0f} %, solver failures in "

@@ -33,16 +33,19 @@ def check_controllable(system: System, run_dir: str | Path, force: bool = False)
                               f"{system.name}`")
     history = RunHistory.read(run_dir)
     if not force and (history.status == "diverged" or not history.improved):
-        why = ("diverged" if history.status == "diverged"
+        why = (f"diverged ({history.reason})" if history.status == "diverged" else
+               f"never improved on its initial weights (best validation error "
+               f"{history.best_val_error:.4g}, initial {history.initial_val_error:.4g})"
+               if history.best_val_error is not None and history.initial_val_error is not None
                else "never improved on its initial weights")
-        raise CheckpointError(f"{run_dir}: the run {why} ({history.reason or 'no reason'}); "
-                              "retrain it, or pass --force to control with it anyway")
+        raise CheckpointError(f"{run_dir}: the run {why}; retrain it, or pass --force to "
+                              "control with it anyway")
     return config
 
 
 def run_control(system: System, decl: ClosedLoop, settings, run_dir: str | Path, out: Path,
                 *, oracle: str | None = None, force: bool = False, overwrite: bool = False,
-                log=print) -> dict:
+                data_path=None, log=print) -> dict:
     """Run every episode of the task with one controller; write ``control.json`` + figures.
 
     Args:
@@ -53,6 +56,8 @@ def run_control(system: System, decl: ClosedLoop, settings, run_dir: str | Path,
         oracle: the name of one of the task's oracles, or None for the run's predictor.
         force: control with a diverged or never-improved run.
         overwrite: replace an earlier ``control.json`` in ``out``.
+        data_path: the data of a task that takes its episodes from data (default: the data
+            the run was trained on).
         log: one-line printer.
 
     Returns:
@@ -67,7 +72,9 @@ def run_control(system: System, decl: ClosedLoop, settings, run_dir: str | Path,
         if (out / CONTROL_FILE).exists() and not overwrite:
             raise CheckpointError(f"{out / CONTROL_FILE} exists; pass --overwrite to replace "
                                   "it or choose another --out")
-        task = decl.task(settings)
+        from hypermpc.experiment.reproduction import make_task
+
+        task = make_task(system, decl, settings, data_path or config.data.get("path"))
         result = run_controller(task, run_dir, oracle=oracle, name=name, log=log)
         figures = ([] if decl.figure is None else
                    closed_loop_figures(out / "figures", decl, task, {name: result}))

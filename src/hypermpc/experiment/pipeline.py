@@ -41,7 +41,7 @@ __all__ = ["load_system_data", "split_windows", "train_run", "evaluate_runs", "R
 RUN_FILES = (CONFIG_FILE, BEST_FILE, HISTORY_FILE, RESUME_FILE)
 _REUSE_KEYS = ("system", "model", "model_signature", "preset", "predictor", "normaliser",
                "history", "horizon", "stride_test", "sample_time", "theta_init", "train",
-               "state_weights", "split", "data")
+               "state_weights", "split", "data.schema", "data.splits")
 """What must be equal for ``reuse`` to keep a completed run (not paths or versions)."""
 _RESUME_KEYS = tuple(k for k in _REUSE_KEYS if k != "train")
 
@@ -211,7 +211,8 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
         train=preset.train_config(predictor_name, epochs=epochs, seed=seed),
         state_weights=tuple(system.state_weights), schema=dataset.schema,
         split={k: tuple(v) for k, v in split.items()},
-        data=fingerprint(dataset, split), environment=environment(),
+        data={**fingerprint(dataset, split), "path": str(Path(data_path).resolve())},
+        environment=environment(),
         init_run=None if init_run is None else str(init_run))
     with FolderLock(run_dir, "run directory"):
         mode = _prepare_folder(run_dir, config, resume, overwrite, reuse)

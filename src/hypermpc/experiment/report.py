@@ -171,6 +171,10 @@ def render_report(system: System, payload: dict, out: Path) -> str:
                   "repository.", ""]
     notes = [f"`{n}`: {t['status']}" for n, t in payload["training"].items()
              if t["status"] != "completed"]
+    notes += [f"`{n}` never improved on its initial weights on validation (best "
+              f"{fmt(t['best_val_error'])}, initial {fmt(t['initial_val_error'])}); its "
+              "selected epoch is the best of the trained ones" for n, t in
+              payload["training"].items() if t.get("improved") is False]
     notes += [f"job `{n}`: {e}" for n, e in payload.get("failed_jobs", {}).items()]
     if notes:
         lines += ["## Training notes", "", *[f"- {n}" for n in notes], ""]

@@ -116,10 +116,22 @@ def _generate_job(system_ref: str, out_dir: str, n_episodes: int, seed: int,
 
 
 def _control_job(system_ref: str, task_name: str, preset_name: str, controller: str,
-                 run_dir: str, oracle: str | None) -> dict:
-    decl = get_system(system_ref).task(task_name)
-    task = decl.task(decl.settings_for(preset_name))
-    return run_controller(task, run_dir, oracle=oracle, name=controller)
+                 run_dir: str, oracle: str | None, data_path: str) -> dict:
+    system = get_system(system_ref)
+    decl = system.task(task_name)
+    return run_controller(make_task(system, decl, decl.settings_for(preset_name), data_path),
+                          run_dir, oracle=oracle, name=controller)
+
+
+def make_task(system: System, decl, settings, data_path=None):
+    """The task of ``decl`` with ``settings``; a task that needs data gets the test split."""
+    if not decl.needs_data:
+        return decl.task(settings)
+    if data_path is None:
+        raise DataError(f"task {decl.name!r} takes its episodes from the data; pass --data")
+    preset = next(iter(system.presets.values()))
+    dataset, split = load_system_data(system, data_path, preset)
+    return decl.task(settings, dataset.subset(split["test"]))
 
 
 # --- the pipeline ------------------------------------------------------------------------
@@ -157,10 +169,11 @@ def _train_cost(preset: Preset, name: str) -> float:
     return steps * per_step * (2.0 if spec.kind == "residual" else 1.0)
 
 
-def _control_cost(task) -> float:
+def _control_cost(settings) -> float:
     """A rough run time of one controller's episodes (s), only to order the jobs."""
-    nodes = task.ocp().n_nodes
-    return 3.5e-5 * len(task.initial_conditions()) * task.n_steps * nodes
+    steps = getattr(settings, "episode_s", 10.0) / getattr(settings, "dt", 0.01)
+    return (3.5e-5 * getattr(settings, "n_episodes", 10) * steps
+            * getattr(settings, "n_nodes", 100))
 
 
 def _jobs(system: System, preset: Preset, out: Path, data_path: Path, seed: int,
@@ -176,7 +189,7 @@ def _jobs(system: System, preset: Preset, out: Path, data_path: Path, seed: int,
                         after=(f"train:{spec.init_from}",) if spec.init_from else (),
                         cost=_train_cost(preset, spec.name)))
     for decl in system.tasks:
-        cost = _control_cost(decl.task(decl.settings_for(pname)))
+        cost = _control_cost(decl.settings_for(pname))
         for controller in decl.controllers:
             oracle = decl.oracle(controller)
             if oracle is None:
@@ -199,7 +212,7 @@ def _jobs(system: System, preset: Preset, out: Path, data_path: Path, seed: int,
                 continue
             jobs.append(Job(f"control:{decl.name}:{controller}", _control_job,
                             (ref, decl.name, pname, controller, str(run_dir),
-                             None if oracle is None else oracle.name),
+                             None if oracle is None else oracle.name, str(data_path)),
                             after=(after,), cost=cost))
     return jobs
 
@@ -355,7 +368,8 @@ def _figures(ctx: Context, histories: dict, names: list[str]) -> list[Path]:
             title="Learning curves (validation error: model selection)"))
     for decl in ctx.system.tasks:
         if decl.figure is not None and ctx.closed_loop.get(decl.name):
-            task = decl.task(decl.settings_for(ctx.preset.name))
+            task = make_task(ctx.system, decl, decl.settings_for(ctx.preset.name),
+                             ctx.data_path)
             figures += closed_loop_figures(ctx.fig_dir, decl, task, ctx.closed_loop[decl.name])
     return figures
 
@@ -366,6 +380,7 @@ def _training_summary(outcome, history: RunHistory) -> dict:
             "epochs_run": len(records),
             "final_train_loss": records[-1]["train_loss"] if records else None,
             "final_val_error": records[-1]["val_error"] if records else None,
+            "initial_val_error": history.initial_val_error, "improved": history.improved,
             "seconds": outcome.seconds, "status": r["status"], "mode": r["mode"],
             "batch_size": r["batch_size"]}
 

@@ -214,6 +214,8 @@ class ClosedLoop:
         checks: claims about the ``mpc`` section.
         describe: ``settings -> markdown`` paragraph for the report.
         figure: what the closed-loop figures show.
+        needs_data: the task takes its episodes from the data (``task(settings, test
+            episodes)``, e.g. references to track); otherwise ``task(settings)``.
     """
 
     name: str
@@ -227,6 +229,7 @@ class ClosedLoop:
     checks: tuple[Check, ...] = ()
     describe: Callable[[Any], str] | None = None
     figure: ClosedLoopFigure | None = None
+    needs_data: bool = False
 
     def settings_for(self, preset: str):
         try:

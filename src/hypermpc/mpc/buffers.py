@@ -32,20 +32,28 @@ class HistoryBuffer:
     Args:
         length: ``T_o``, the history length used in training.
         initial_state: ``[nx]`` state the buffer is pre-filled with (the system is assumed
-            at rest there before the first step).
-        nu: number of controls; the pre-filled controls are zero.
+            to have been there before the first step).
+        nu: number of controls.
+        initial_control: ``[nu]`` the control pre-filled with it (default zero: at rest; a
+            hovering drone needs its hover thrust).
 
     Raises:
-        ValueError: ``length`` < 1 or NaN/inf in ``initial_state``.
+        ValueError: ``length`` < 1 or NaN/inf in ``initial_state`` or ``initial_control``.
     """
 
-    def __init__(self, length: int, initial_state: np.ndarray, nu: int):
+    def __init__(self, length: int, initial_state: np.ndarray, nu: int,
+                 initial_control: np.ndarray | None = None):
         if length < 1:
             raise ValueError(f"history length must be >= 1, got {length}")
         initial_state = np.asarray(initial_state, dtype=float).reshape(-1)
         check_finite("initial_state", initial_state)
         self._states = np.tile(initial_state, (length, 1))
-        self._controls = np.zeros((length, nu))
+        if initial_control is None:
+            self._controls = np.zeros((length, nu))
+        else:
+            initial_control = np.asarray(initial_control, dtype=float).reshape(nu)
+            check_finite("initial_control", initial_control)
+            self._controls = np.tile(initial_control, (length, 1))
 
     def push(self, state: np.ndarray, control: np.ndarray) -> None:
         """Record that ``control`` was applied from ``state`` (call after each step).

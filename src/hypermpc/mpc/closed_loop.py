@@ -63,13 +63,16 @@ class Task(abc.ABC):
             convention it has ``dt`` (the control period, s), ``episode_s`` (the episode
             length, s), ``n_episodes`` and ``seed`` (of the initial conditions), which
             ``hypermpc control --episodes/--seed`` set and the defaults below read.
+        data: for a task whose episodes come from logs (a tracking task's references), the
+            test split's episodes (:class:`~hypermpc.data.Dataset`); None otherwise.
     """
 
     model: DynamicsModel
     """The predictor's model: runs of this model can control the task."""
 
-    def __init__(self, settings: Any):
+    def __init__(self, settings: Any, data=None):
         self.settings = settings
+        self.data = data
 
     # --- what the experiment needs to set up ----------------------------------------------
     @property
@@ -87,8 +90,9 @@ class Task(abc.ABC):
         """A fresh plant (one per controller; reset before every episode)."""
 
     @abc.abstractmethod
-    def ocp(self) -> OCP:
-        """The OCP with stage-wise parameters."""
+    def ocp(self, model: DynamicsModel) -> OCP:
+        """The OCP with stage-wise parameters for a predictor of ``model`` (the task's
+        model or a variant of it, e.g. with a residual network)."""
 
     @abc.abstractmethod
     def solver_options(self) -> tuple[str, dict]:
@@ -107,8 +111,12 @@ class Task(abc.ABC):
         """Judge an episode from its MPC states ``[T + 1, nx]`` and controls ``[T, nu]``."""
 
     # --- how observations and plans map to the MPC and the predictor (defaults: identity) -
+    def begin_episode(self, initial: np.ndarray) -> np.ndarray:
+        """Prepare an episode (e.g. its reference); returns what the plant resets to."""
+        return initial
+
     def initial_control(self) -> np.ndarray:
-        """The control taken as applied before the first step."""
+        """The control taken as applied before the first step (and in the history)."""
         return np.zeros(self.model.nu)
 
     def mpc_state(self, observation: np.ndarray, last_control: np.ndarray) -> np.ndarray:
@@ -202,9 +210,9 @@ class EpisodeResult:
 def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial) -> EpisodeResult:
     """One episode from ``initial``: observe, predict θ, solve, apply, every period."""
     initial = np.asarray(initial, dtype=float)
-    obs = plant.reset(initial)
-    controller.reset(task.predictor_state(obs))
+    obs = plant.reset(task.begin_episode(initial))
     last = task.initial_control()
+    controller.reset(task.predictor_state(obs), last)
     T = task.n_steps
     states, hidden, thetas = [], [], []
     applied = np.zeros((T, last.shape[0]))
@@ -252,7 +260,7 @@ def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str |
                          f"this task, whose predictor model is {task.model.name!r}; train one "
                          f"on that system's data")
     method, options = task.solver_options()
-    solver = build_solver(task.ocp(), method, **options)
+    solver = build_solver(task.ocp(predictor.model), method, **options)
     ocp = solver.ocp
     if oracle is not None:
         parameters = task.oracle(oracle, np.asarray(predictor.theta_const, dtype=float), plant)

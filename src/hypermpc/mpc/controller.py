@@ -115,17 +115,17 @@ class HyperMPC:
         self.plan_controls = plan_controls or (lambda plan: plan.u)
         self.buffer: HistoryBuffer | None = None
 
-    def reset(self, state) -> None:
+    def reset(self, state, control=None) -> None:
         """Start an episode at ``state`` (the predictor's state, e.g. ``[q, dq]``).
 
-        The history is pre-filled with ``state`` and zero controls (the system at rest
-        there), and the solver forgets its previous plan.
+        The history is pre-filled with ``state`` and ``control`` (default zero: the system
+        at rest there), and the solver forgets its previous plan.
 
         Raises:
-            ValueError: NaN or inf in ``state``.
+            ValueError: NaN or inf in ``state`` or ``control``.
         """
         check_finite("state", np.asarray(state, dtype=float))
-        self.buffer = HistoryBuffer(self.history_length, state, self.nu)
+        self.buffer = HistoryBuffer(self.history_length, state, self.nu, control)
         self.solver.reset()
 
     def planned(self) -> np.ndarray:

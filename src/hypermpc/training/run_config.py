@@ -115,11 +115,12 @@ class RunConfig:
 
     def differences(self, other: RunConfig, keys: tuple[str, ...] | None = None
                     ) -> list[str]:
-        """Fields (or ``keys``) where ``other`` differs, as ``field: this → other`` lines."""
+        """Fields (or ``keys``, ``a.b`` for nested ones) where ``other`` differs, as
+        ``field: this → other`` lines."""
         mine, theirs = self.to_dict(), other.to_dict()
         out = []
         for key in keys or tuple(mine):
-            out += _diff(key, mine.get(key), theirs.get(key))
+            out += _diff(key, _get(mine, key), _get(theirs, key))
         return out
 
     # --- (de)serialisation ----------------------------------------------------------------
@@ -199,6 +200,12 @@ class RunConfig:
 
         return cls(model=model.name, model_signature=model_signature(model),
                    model_source=model_reference(model), **kwargs)
+
+
+def _get(data: dict, key: str) -> Any:
+    for part in key.split("."):
+        data = data.get(part) if isinstance(data, dict) else None
+    return data
 
 
 def _diff(key: str, a: Any, b: Any) -> list[str]:

@@ -80,7 +80,8 @@ class SwingUp(Task):
     def make_plant(self) -> PendulumPlant:
         return PendulumPlant(self.settings.backlash_deg)
 
-    def ocp(self) -> OCP:
+    def ocp(self, model=None) -> OCP:
+        """The swing-up OCP on the torque-as-state model (whatever the predictor's model)."""
         c = self.settings
         weight = c.dt if c.integral_cost else 1.0
         soft = {} if c.soft_torque is None else dict(  # |τ| soft from node 2 on
