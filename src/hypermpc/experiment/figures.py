@@ -29,12 +29,13 @@ def pick_windows(score: np.ndarray, episodes: np.ndarray, count: int) -> list[in
     return chosen
 
 
-def rollout_figure(ctx, chosen: list[int], labels: list[str], margin: float) -> Path:
+def rollout_figure(ctx, chosen: list[int], labels: list[str], margin: float,
+                   states: tuple[int, ...] | None = None) -> Path:
     """Every table model's rollout on the chosen test windows, beside the truth.
 
     Angles are drawn relative to the window's first sample (a spinning pendulum reaches
     tens of radians); each state's y range is the truth's ± 50 % ± ``margin``, so a
-    diverging baseline does not hide the others.
+    diverging baseline does not hide the others. ``states``: the rows shown (default all).
     """
     results = {n: ctx.evaluations[n] for n in ctx.system.table if n in ctx.evaluations}
     windows = next(iter(results.values()))["windows"]
@@ -47,9 +48,11 @@ def rollout_figure(ctx, chosen: list[int], labels: list[str], margin: float) -> 
     ylims = [(lo - 0.5 * (hi - lo) - margin, hi + 0.5 * (hi - lo) + margin) for lo, hi in span]
     names = [f"{v.name} − {v.name}(0) [{v.unit}]" if v.angle else f"{v.name} [{v.unit}]"
              for v in model.states]
+    shown = list(range(model.nx)) if states is None else list(states)
     t = np.arange(windows.horizon) * ctx.dataset.schema.sample_time
-    return plot_rollouts(ctx.fig_dir / "prediction_rollouts.png", t, truth, predictions, names,
-                         labels, ylims)
+    return plot_rollouts(ctx.fig_dir / "prediction_rollouts.png", t, truth[..., shown],
+                         {n: p[..., shown] for n, p in predictions.items()},
+                         [names[i] for i in shown], labels, [ylims[i] for i in shown])
 
 
 def parameter_figure(ctx, name: str, filename: str, chosen: list[int], labels: list[str],

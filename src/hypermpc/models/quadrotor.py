@@ -47,14 +47,14 @@ _PARAMETERS = (
     Parameter("Cd", "m", YAW_COEFFICIENT, positive=True, varies=False,
               description="yaw torque per newton of thrust"),
     Parameter("Ct", "-", 1.0, positive=True, varies=False, description="thrust gain"),
-    Parameter("Jx", "kg m^2", 0.036, positive=True, varies=False, description="inertia x"),
-    Parameter("Jy", "kg m^2", 0.025, positive=True, varies=False, description="inertia y"),
-    Parameter("Jz", "kg m^2", 0.061, positive=True, varies=False, description="inertia z"),
+    Parameter("Jx", "kg m^2", 0.0364, positive=True, varies=False, description="inertia x"),
+    Parameter("Jy", "kg m^2", 0.0252, positive=True, varies=False, description="inertia y"),
+    Parameter("Jz", "kg m^2", 0.0605, positive=True, varies=False, description="inertia z"),
     Parameter("fx", "N", 0.0, additive=True, description="additional world-frame force x"),
     Parameter("fy", "N", 0.0, additive=True, description="additional world-frame force y"),
     Parameter("fz", "N", 0.0, additive=True, description="additional world-frame force z"),
 )
-"""Nominal values: the scene's mass and geometry, rough drag and inertias (fitted)."""
+"""Nominal values: the scene's mass, geometry and inertia (from its geoms), a rough drag."""
 
 
 def _quadrotor(ops, x, u, theta):

@@ -1,11 +1,14 @@
 """Quadrotor with a rope-suspended payload: MuJoCo simulator and datasets."""
 
+from hypermpc.systems.drone.data import generate_drone_data, generate_episodes
 from hypermpc.systems.drone.sim import (
-    ChainRope,
+    CHAIN,
+    TENDON,
     DronePlant,
     DroneSimulator,
-    TendonRope,
+    Rope,
     build_drone_xml,
 )
 
-__all__ = ["DroneSimulator", "DronePlant", "TendonRope", "ChainRope", "build_drone_xml"]
+__all__ = ["DroneSimulator", "DronePlant", "Rope", "TENDON", "CHAIN", "build_drone_xml",
+           "generate_episodes", "generate_drone_data"]

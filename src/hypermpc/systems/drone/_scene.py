@@ -21,8 +21,9 @@ Deliberate departures from the reference scene (for docs/drone.md):
 - The yaw moment is :data:`YAW_COEFFICIENT` = 0.0201 N m per N of thrust (the Menagerie X2;
   the reference scene has 0.201, ten times a propeller's drag-to-thrust ratio).
 - The rope's limit is stiffer than MuJoCo's default (:data:`ROPE_SOLREF`), so it stretches
-  by well under 1 % in the datasets; the payload starts hanging at rest, not stretched.
-- A second rope, :class:`ChainRope` (beyond the paper): a chain of capsules on ball joints.
+  by < 1 % (≈ 6 % with the default) in the datasets; the payload starts hanging, not
+  stretched by 0.2 m.
+- A second rope, :data:`CHAIN` (beyond the paper): a lumped-mass rope (:class:`Rope`).
 
 The simulator is :mod:`hypermpc.systems.drone.sim` (which re-exports the public names here).
 """
@@ -38,7 +39,7 @@ import numpy as np
 __all__ = [
     "GRAVITY", "VEHICLE_MASS", "PAYLOAD_MASS", "ROLL_ARM", "PITCH_ARM", "YAW_COEFFICIENT",
     "MAX_THRUST", "COM_HEIGHT", "VEHICLE_INERTIA", "ALLOCATION", "ROPE_SOLREF", "ROPE_SOLIMP",
-    "STATE_NAMES", "TendonRope", "ChainRope", "as_rope", "build_drone_xml",
+    "STATE_NAMES", "Rope", "TENDON", "CHAIN", "as_rope", "rope_nodes", "build_drone_xml",
 ]
 
 GRAVITY = 9.81
@@ -100,9 +101,11 @@ ALLOCATION = np.array([[1.0, 1.0, 1.0, 1.0],
 """``[4, 4]`` map from thrusts ``u`` (N) to ``[T, Mx, My, Mz]`` (N, N m, body frame)."""
 ALLOCATION.setflags(write=False)
 
-ROPE_SOLREF = (0.004, 1.0)
-"""``solreflimit`` of the tendon rope: time constant 4 ms (MuJoCo needs >= 2 physics steps of
-1e-3 s), critical damping; MuJoCo's 20 ms lets the rope stretch by a few % when it snaps taut."""
+ROPE_SOLREF = (0.002, 1.0)
+"""``solreflimit`` of the rope: time constant 2 ms (MuJoCo's floor of 2 physics steps at 1e-3
+s), critical damping. The rope stretches most when it snaps taut: by at most 0.86 % and
+0.78 % of L in two 300-flight datasets (seeds 0, 1), 99.9 % of samples by < 0.03 %. MuJoCo's
+default 20 ms lets it stretch by ≈ 6 %, 4 ms by ≈ 0.8 % on 6 flights where 2 ms gives 0.2 %."""
 
 ROPE_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 """``solimplimit`` of the tendon rope: impedance close to 1, so a steady pull stretches it by
@@ -122,107 +125,107 @@ def _check_positive(name: str, value: float, allow_zero: bool = False) -> None:
 
 
 @dataclass(frozen=True)
-class TendonRope:
-    """The paper's rope: a massless spatial tendon, taut at ``L``, slack when shorter.
+class Rope:
+    """A rope of ``segments`` massless, length-limited spatial tendons in series, ``L`` long.
 
-    Its length is changed without rebuilding the model (``model.tendon_range``).
+    One segment (:data:`TENDON`) is the paper's rope: the payload on a massless tendon from
+    the CoM, taut at ``L`` and slack when shorter. More segments (:data:`CHAIN`, beyond the
+    paper) are joined at point masses ("beads", ``mass_fraction`` × the payload's mass in
+    all): a lumped-mass rope that has mass, sags and whips. A chain of capsules on ball
+    joints, the usual reduced-coordinate rope, went unstable under RK4 at 1e-3 s when the
+    light chain snapped taut (5 of 12 flights with 6 links of 4 g; still 2 of 18 with 4
+    links), because a straight chain is a singular configuration of its joint angles;
+    tendon segments are soft constraints that MuJoCo solves implicitly. MuJoCo's cable
+    plugin and ``<composite>`` are not in the current wheel. Changing ``L`` never rebuilds
+    the model.
+
+    Attributes:
+        segments: number of tendon segments, each ``L / segments`` long.
+        mass_fraction: the beads' total mass as a fraction of the payload's; 0 for one
+            segment, > 0 for more.
+        solref, solimp: ``solreflimit`` and ``solimplimit`` of every segment.
     """
 
+    segments: int = 1
+    mass_fraction: float = 0.0
     solref: tuple[float, float] = ROPE_SOLREF
     solimp: tuple[float, float, float, float, float] = ROPE_SOLIMP
 
-
-@dataclass(frozen=True)
-class ChainRope:
-    """A rope with mass and bending (not in the paper): capsules joined by ball joints.
-
-    MuJoCo's cable plugin and ``<composite>`` are not in the current wheel, so the chain is
-    written out; changing its length rebuilds the model.
-
-    Attributes:
-        n_links: number of links (equal lengths ``L / n_links``).
-        mass_fraction: the chain's total mass as a fraction of the payload's.
-        radius: capsule radius, m.
-        damping: ball-joint damping, N m s/rad (a little internal friction of the rope).
-    """
-
-    n_links: int = 6
-    mass_fraction: float = 0.05
-    radius: float = 0.005
-    damping: float = 2e-5
-
     def __post_init__(self) -> None:
-        if int(self.n_links) != self.n_links or self.n_links < 1:
-            raise ValueError(f"ChainRope.n_links must be an integer >= 1, got {self.n_links!r}")
-        for name in ("mass_fraction", "radius"):
-            _check_positive(f"ChainRope.{name}", getattr(self, name))
-        _check_positive("ChainRope.damping", self.damping, allow_zero=True)
+        if (isinstance(self.segments, bool) or not isinstance(self.segments, numbers.Integral)
+                or self.segments < 1):
+            raise ValueError(f"Rope.segments must be an integer >= 1, got {self.segments!r}")
+        _check_positive("Rope.mass_fraction", self.mass_fraction, allow_zero=True)
+        if (self.segments > 1) != (self.mass_fraction > 0):
+            raise ValueError(f"a Rope of {self.segments} segment(s) needs mass_fraction "
+                             f"{'> 0 (its beads need mass)' if self.segments > 1 else '0'}, "
+                             f"got {self.mass_fraction!r}")
 
 
-_ROPES = {"tendon": TendonRope(), "chain": ChainRope()}
+TENDON = Rope()
+"""The paper's rope: one massless tendon (``rope="tendon"``)."""
+
+CHAIN = Rope(segments=4, mass_fraction=0.05)
+"""A rope with mass (``rope="chain"``): 4 segments joined at 3 beads of 8.3 g (5 % of the
+0.5 kg payload). Each segment's limit yields like the tendon's, so the stretches add up
+when the chain snaps taut: ≈ 0.9 % at most over 12 flights with 4 segments, ≈ 2 % with 5 or
+6 (the tendon: ≈ 0.2 %)."""
+
+_ROPES = {"tendon": TENDON, "chain": CHAIN}
 
 
-def as_rope(rope: str | TendonRope | ChainRope) -> TendonRope | ChainRope:
-    """The rope object for ``"tendon"``, ``"chain"`` or a rope object (returned as is)."""
-    if isinstance(rope, TendonRope | ChainRope):
+def as_rope(rope: str | Rope) -> Rope:
+    """The :class:`Rope` named ``"tendon"`` or ``"chain"``, or ``rope`` itself."""
+    if isinstance(rope, Rope):
         return rope
     if isinstance(rope, str) and rope in _ROPES:
         return _ROPES[rope]
-    raise ValueError(f"rope must be 'tendon', 'chain', a TendonRope or a ChainRope, got "
-                     f"{rope!r}")
+    raise ValueError(f"rope must be 'tendon', 'chain' or a Rope, got {rope!r}")
 
 
-def _check_rope_length(rope: TendonRope | ChainRope, length: float) -> None:
+def _check_rope_length(length: float) -> None:
     _check_positive("rope_length", length)
     if length < _MIN_ROPE_LENGTH:
         raise ValueError(f"rope_length must be >= {_MIN_ROPE_LENGTH} m, got {length!r} (use "
                          "0.01 m for a payload that moves with the vehicle)")
-    if isinstance(rope, ChainRope) and length < 4 * rope.n_links * rope.radius:
-        raise ValueError(f"rope_length {length!r} m is too short for a chain of "
-                         f"{rope.n_links} links of radius {rope.radius} m (each link must be "
-                         "at least 4 radii long); use rope='tendon' for a short rope")
 
 
-def _chain_xml(rope: ChainRope, length: float, payload_mass: float) -> str:
-    link, mass = length / rope.n_links, rope.mass_fraction * payload_mass / rope.n_links
-    opened, closing = [], []
-    for k in range(rope.n_links):
-        pos = "0 0 0" if k == 0 else f"0 0 {-link!r}"
-        opened.append(
-            f'<body name="rope_link{k + 1}" pos="{pos}">'
-            f'<joint name="rope_joint{k + 1}" type="ball" damping="{rope.damping!r}"/>'
-            f'<geom type="capsule" fromto="0 0 0 0 0 {-link!r}" size="{rope.radius!r}" '
-            f'mass="{mass!r}" contype="0" conaffinity="0" rgba="0.8 0.6 0.2 1"/>')
-        closing.append("</body>")
-    payload = (f'<body name="payload" pos="0 0 {-link!r}"><geom type="sphere" '
-               f'size="{_PAYLOAD_RADIUS}" mass="{payload_mass!r}" contype="0" conaffinity="0" '
-               'rgba="0.9 0.2 0.2 1"/></body>')
-    return "".join(opened) + payload + "".join(closing)
+def rope_nodes(rope: Rope) -> list[str]:
+    """Bodies along the rope from the vehicle: ``bead1 … bead{n-1}``, then ``payload``."""
+    return [f"bead{k}" for k in range(1, rope.segments)] + ["payload"]
 
 
-def build_drone_xml(rope_length: float = 1.0, rope: str | TendonRope | ChainRope = "tendon",
+def _point_mass(name: str, radius: float, mass: float, rgba: str) -> str:
+    joints = "".join(f'<joint name="{name}_{a}" type="slide" axis="{axis}"/>'
+                     for a, axis in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1")))
+    return (f'    <body name="{name}">{joints}<geom type="sphere" size="{radius}" '
+            f'mass="{mass!r}" contype="0" conaffinity="0" rgba="{rgba}"/>'
+            f'<site name="{name}"/></body>')
+
+
+def build_drone_xml(rope_length: float = 1.0, rope: str | Rope = "tendon",
                     timestep: float = 1e-3, payload_mass: float = PAYLOAD_MASS) -> str:
     """MJCF text of the quadrotor with its rope and payload (reference §4.1, module notes).
 
     Args:
         rope_length: ``L``, m (>= 1e-3; 0.01 makes the payload move with the vehicle).
-        rope: ``"tendon"`` (the paper's), ``"chain"`` or a :class:`TendonRope` /
-            :class:`ChainRope` with its own options.
-        timestep: RK4 physics step, s.
+        rope: ``"tendon"`` (the paper's), ``"chain"`` or a :class:`Rope`.
+        timestep: RK4 physics step, s (<= 1e-3, so that :data:`ROPE_SOLREF`'s 2 ms holds).
         payload_mass: kg.
 
     Returns:
-        The XML; body ``vehicle`` (free joint ``vehicle``, its origin at the CoM, sites
-        ``rope_attachment`` and ``thrust1..4``), actuators ``motor1..4``, body ``payload``
-        and either tendon ``rope`` or bodies ``rope_link1..n``.
+        The XML: body ``vehicle`` (free joint ``vehicle``, origin at the CoM, sites
+        ``rope_attachment`` and ``thrust1..4``), actuators ``motor1..4``, point masses
+        (:func:`rope_nodes`, slide joints ``<name>_x/y/z``), tendons ``rope1..n`` and
+        sensor ``rope_tension`` (the first segment's limit force).
 
     Raises:
-        ValueError: for a non-positive step, mass or length, or a chain too short for its links.
+        ValueError: for a non-positive step, mass or length.
     """
     rope = as_rope(rope)
     _check_positive("timestep", timestep)
     _check_positive("payload_mass", payload_mass)
-    _check_rope_length(rope, rope_length)
+    _check_rope_length(rope_length)
     dz_rotor, dz_fuselage = _ROTOR_HEIGHT - COM_HEIGHT, _FUSELAGE_HEIGHT - COM_HEIGHT
     rotors = "\n".join(
         f'      <geom name="rotor{i + 1}" type="ellipsoid" size="{" ".join(map(str, _ROTOR_SIZE))}"'
@@ -232,26 +235,17 @@ def build_drone_xml(rope_length: float = 1.0, rope: str | TendonRope | ChainRope
     motors = "\n".join(
         f'    <motor name="motor{i + 1}" site="thrust{i + 1}" ctrlrange="0 {MAX_THRUST}" '
         f'gear="0 0 1 0 0 {s * YAW_COEFFICIENT!r}"/>' for i, s in enumerate(_YAW_SIGNS))
-    inertia = " ".join(repr(v) for v in VEHICLE_INERTIA)
-    if isinstance(rope, TendonRope):
-        payload = (
-            '    <body name="payload">\n'
-            + "".join(f'      <joint name="payload_{a}" type="slide" axis="{axis}"/>\n'
-                      for a, axis in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1")))
-            + f'      <geom type="sphere" size="{_PAYLOAD_RADIUS}" mass="{payload_mass!r}" '
-            'contype="0" conaffinity="0" rgba="0.9 0.2 0.2 1"/>\n'
-            '      <site name="payload"/>\n    </body>')
-        chain = ""
-        tendon = (
-            f'  <tendon>\n    <spatial name="rope" limited="true" range="0 {rope_length!r}" '
-            f'width="0.006" solreflimit="{" ".join(map(repr, rope.solref))}" '
-            f'solimplimit="{" ".join(map(repr, rope.solimp))}">\n'
-            '      <site site="rope_attachment"/><site site="payload"/>\n'
-            '    </spatial>\n  </tendon>\n'
-            '  <sensor><tendonlimitfrc name="rope_tension" tendon="rope"/></sensor>')
-    else:
-        payload, tendon = "", ""
-        chain = "      " + _chain_xml(rope, rope_length, payload_mass)
+    inertia = " ".join(map(repr, VEHICLE_INERTIA))
+    nodes = rope_nodes(rope)
+    bead_mass = rope.mass_fraction * payload_mass / max(1, rope.segments - 1)
+    masses = "\n".join(_point_mass(n, 0.008, bead_mass, "0.8 0.6 0.2 1") for n in nodes[:-1])
+    masses += "\n" + _point_mass("payload", _PAYLOAD_RADIUS, payload_mass, "0.9 0.2 0.2 1")
+    limit = (f'limited="true" range="0 {rope_length / rope.segments!r}" width="0.006" '
+             f'solreflimit="{" ".join(map(repr, rope.solref))}" '
+             f'solimplimit="{" ".join(map(repr, rope.solimp))}"')
+    tendons = "\n".join(
+        f'    <spatial name="rope{k + 1}" {limit}><site site="{a}"/><site site="{b}"/></spatial>'
+        for k, (a, b) in enumerate(zip(["rope_attachment"] + nodes[:-1], nodes, strict=True)))
     # The geoms carry the reference's masses for the record; <inertial> states the same mass
     # and inertia (module notes) so that MuJoCo keeps the body axes as principal axes.
     return f"""<mujoco model="quadrotor_payload">
@@ -268,11 +262,15 @@ def build_drone_xml(rope_length: float = 1.0, rope: str | TendonRope | ChainRope
       <geom name="fuselage" type="ellipsoid" size="{" ".join(map(str, _FUSELAGE_SIZE))}"
             pos="0 0 {dz_fuselage!r}" mass="{_FUSELAGE_MASS}" rgba="0.2 0.2 0.8 1"/>
       <site name="rope_attachment" pos="0 0 0"/>
-{chain}
     </body>
-{payload}
+{masses}
   </worldbody>
-{tendon}
+  <tendon>
+{tendons}
+  </tendon>
+  <sensor>
+    <tendonlimitfrc name="rope_tension" tendon="rope1"/>
+  </sensor>
   <actuator>
 {motors}
   </actuator>

@@ -35,6 +35,7 @@ import os
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from hypermpc import bspline
@@ -45,9 +46,8 @@ from hypermpc.systems.drone.sim import (
     MAX_THRUST,
     PAYLOAD_MASS,
     STATE_NAMES,
-    ChainRope,
     DroneSimulator,
-    TendonRope,
+    Rope,
 )
 
 __all__ = ["generate_episodes", "generate_drone_data", "ALTITUDE_RANGE", "ATTITUDE_KP_RANGE",
@@ -101,7 +101,7 @@ def _fly(sim: DroneSimulator, references: list, gains: tuple[float, float, float
          states: np.ndarray, thrusts: np.ndarray, hidden: np.ndarray) -> bool:
     """One episode into the given ``[T, ...]`` rows; False once the altitude leaves range."""
     kp_att, kp_z, kp_vz = gains
-    mass = float(sim.model.body_mass.sum())  # vehicle + payload (+ chain): the feed-forward
+    mass = float(sim.model.body_mass.sum())  # vehicle + payload (+ beads): the feed-forward
     kd = DERIVATIVE_GAIN / sim.sample_time
     z_low, z_high = ALTITUDE_RANGE
     (a1, r1, p1, y1), (a2, r2, p2, y2), (a3, r3, p3, y3), (a4, r4, p4, y4) = _INVERSE
@@ -144,9 +144,9 @@ def _fly(sim: DroneSimulator, references: list, gains: tuple[float, float, float
         yaw_part = (y1 * mz, y2 * mz, y3 * mz, y4 * mz)
         scale = 1.0  # the largest share of the yaw moment that keeps every motor in range
         for b, y in zip(base, yaw_part):  # noqa: B905 (both have 4 entries)
-            if b + y > MAX_THRUST:
+            if y > 0.0 and b + y > MAX_THRUST:
                 scale = min(scale, max(0.0, (MAX_THRUST - b) / y))
-            elif b + y < 0.0:
+            elif y < 0.0 and b + y < 0.0:
                 scale = min(scale, max(0.0, -b / y))
         u = [max(0.0, min(MAX_THRUST, b + scale * y))
              for b, y in zip(base, yaw_part)]  # noqa: B905
@@ -163,6 +163,10 @@ def _fly_episodes(episodes: np.ndarray, references: np.ndarray, gains: np.ndarra
     # different threads never overlap. reset() calls mj_resetData, which clears the solver's
     # warm start, so an episode does not depend on the thread that ran it.
     sim = DroneSimulator(**simulator)
+    # No geom can reach the floor while the CoM stays above ALTITUDE_RANGE[0] = 0.5 m (the
+    # vehicle's farthest point is 0.36 m from its CoM, the payload does not collide), and an
+    # episode that goes lower is redrawn: collision detection would only cost time (~15 %).
+    sim.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     ok = np.zeros(len(episodes), dtype=bool)
     start = np.array([0.0, 0.0, INITIAL_ALTITUDE, 1.0] + [0.0] * 9)
     for k, e in enumerate(episodes):
@@ -189,7 +193,7 @@ def _draw(rng: np.random.Generator, n: int, n_samples: int, sample_time: float
 
 
 def generate_episodes(n_episodes: int, seed: int, *, rope_length: float = 1.0,
-                      rope: str | TendonRope | ChainRope = "tendon", episode_s: float = 20.0,
+                      rope: str | Rope = "tendon", episode_s: float = 20.0,
                       sample_time: float = 0.01, timestep: float = 1e-3,
                       n_threads: int | None = None, payload_mass: float = PAYLOAD_MASS
                       ) -> dict[str, np.ndarray]:
@@ -210,7 +214,8 @@ def generate_episodes(n_episodes: int, seed: int, *, rope_length: float = 1.0,
         n_episodes: number of episodes ``E`` (>= 1).
         seed: seed of the random generator.
         rope_length: ``L``, m.
-        rope: ``"tendon"`` (the paper's), ``"chain"`` or a rope object.
+        rope: ``"tendon"`` (the paper's), ``"chain"`` or a
+            :class:`~hypermpc.systems.drone.sim.Rope`.
         episode_s: episode duration, s; ``T = round(episode_s / sample_time)`` samples.
         sample_time: sample period, s.
         timestep: physics step, s.
@@ -236,7 +241,12 @@ def generate_episodes(n_episodes: int, seed: int, *, rope_length: float = 1.0,
         raise ValueError(f"n_threads must be an integer >= 1, got {n_threads!r}")
     simulator = dict(rope_length=rope_length, rope=rope, timestep=timestep,
                      sample_time=sample_time, payload_mass=payload_mass)
-    DroneSimulator(**simulator)  # validates the rest before any thread starts
+    check = DroneSimulator(**simulator)  # validates the rest before any thread starts
+    hover = GRAVITY * float(check.model.body_mass.sum()) / 4
+    if hover > 0.75 * MAX_THRUST:
+        raise ValueError(f"payload_mass {payload_mass!r} kg is too heavy: hovering takes "
+                         f"{hover:.1f} N per motor, more than 75 % of the {MAX_THRUST} N a motor "
+                         "gives, and the controller needs the rest to steer")
     n_samples = round(episode_s / sample_time)
     if n_samples < 2:
         raise ValueError(f"episode_s {episode_s!r} s must span at least 2 samples of "
@@ -279,7 +289,7 @@ def generate_episodes(n_episodes: int, seed: int, *, rope_length: float = 1.0,
 
 
 def generate_drone_data(out_dir: str | Path, n_episodes: int = 300, seed: int = 0, *,
-                        rope_length: float = 1.0, rope: str | TendonRope | ChainRope = "tendon",
+                        rope_length: float = 1.0, rope: str | Rope = "tendon",
                         episode_s: float = 20.0, n_threads: int | None = None,
                         payload_mass: float = PAYLOAD_MASS) -> Path:
     """Fly episodes with the MuJoCo quadrotor and save them in the user-data format.

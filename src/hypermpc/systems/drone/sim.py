@@ -23,6 +23,7 @@ import numpy as np
 from hypermpc.mpc.closed_loop import Plant
 from hypermpc.systems.drone._scene import (
     ALLOCATION,
+    CHAIN,
     COM_HEIGHT,
     GRAVITY,
     MAX_THRUST,
@@ -32,27 +33,28 @@ from hypermpc.systems.drone._scene import (
     ROPE_SOLIMP,
     ROPE_SOLREF,
     STATE_NAMES,
+    TENDON,
     VEHICLE_INERTIA,
     VEHICLE_MASS,
     YAW_COEFFICIENT,
-    ChainRope,
-    TendonRope,
+    Rope,
     _check_rope_length,
     _substeps,
     as_rope,
     build_drone_xml,
+    rope_nodes,
 )
 
 __all__ = [
     "GRAVITY", "VEHICLE_MASS", "PAYLOAD_MASS", "ROLL_ARM", "PITCH_ARM", "YAW_COEFFICIENT",
     "MAX_THRUST", "COM_HEIGHT", "VEHICLE_INERTIA", "ALLOCATION", "ROPE_SOLREF", "ROPE_SOLIMP",
-    "STATE_NAMES", "TendonRope", "ChainRope", "as_rope", "build_drone_xml", "DroneSimulator",
+    "STATE_NAMES", "Rope", "TENDON", "CHAIN", "as_rope", "build_drone_xml", "DroneSimulator",
     "DronePlant",
 ]
 
 
 def _vector(name: str, value, size: int) -> np.ndarray:
-    out = np.asarray(value, dtype=float)
+    out = np.array(value, dtype=float)  # a copy: reset() normalises the quaternion in place
     if out.shape != (size,) or not np.all(np.isfinite(out)):
         raise ValueError(f"{name} must be {size} finite numbers, got {value!r}")
     return out
@@ -63,7 +65,7 @@ class DroneSimulator:
 
     Args:
         rope_length: ``L``, m (>= 1e-3; 0.01 gives a payload that moves with the vehicle).
-        rope: ``"tendon"`` (the paper's massless rope), ``"chain"`` or a rope object.
+        rope: ``"tendon"`` (the paper's massless rope), ``"chain"`` or a :class:`Rope`.
         timestep: physics step, s (1e-3 for the datasets, 1e-4 for MPC evaluation; §4.1).
         sample_time: control/observation period, s (an integer multiple of ``timestep``).
         payload_mass: kg.
@@ -73,18 +75,14 @@ class DroneSimulator:
     After construction the vehicle hovers at rest at ``(0, 0, 2)`` with the payload hanging.
     """
 
-    def __init__(self, rope_length: float = 1.0, rope: str | TendonRope | ChainRope = "tendon",
-                 *, timestep: float = 1e-3, sample_time: float = 0.01,
+    def __init__(self, rope_length: float = 1.0, rope: str | Rope = "tendon", *,
+                 timestep: float = 1e-3, sample_time: float = 0.01,
                  payload_mass: float = PAYLOAD_MASS) -> None:
         self.rope = as_rope(rope)
         self.timestep, self.sample_time, self.payload_mass = timestep, sample_time, payload_mass
         self.substeps = _substeps(sample_time, timestep)
-        self._build(rope_length)
-        self.reset([0.0, 0.0, 2.0, 1.0] + [0.0] * 9)
-
-    def _build(self, rope_length: float) -> None:
         m = self.model = mujoco.MjModel.from_xml_string(
-            build_drone_xml(rope_length, self.rope, self.timestep, self.payload_mass))
+            build_drone_xml(rope_length, self.rope, timestep, payload_mass))
         self.data = mujoco.MjData(m)
         self._rope_length = float(rope_length)
         obj = mujoco.mjtObj
@@ -95,20 +93,20 @@ class DroneSimulator:
             raise RuntimeError(f"the motors are not consecutive actuators: {motors}")
         self._ctrl = slice(motors[0], motors[0] + 4)
         self._hover = GRAVITY * float(m.body_mass.sum()) / 4
-        self._payload = mujoco.mj_name2id(m, obj.mjOBJ_BODY, "payload")
-        if isinstance(self.rope, TendonRope):
-            self._tendon = mujoco.mj_name2id(m, obj.mjOBJ_TENDON, "rope")
-            slide = mujoco.mj_name2id(m, obj.mjOBJ_JOINT, "payload_x")  # then y, z
-            self._payload_qpos, self._payload_dof = (int(m.jnt_qposadr[slide]),
-                                                     int(m.jnt_dofadr[slide]))
-            sensor = mujoco.mj_name2id(m, obj.mjOBJ_SENSOR, "rope_tension")
-            self._tension = int(m.sensor_adr[sensor])
-        else:
-            self._first_link = mujoco.mj_name2id(m, obj.mjOBJ_BODY, "rope_link1")
-            ball = mujoco.mj_name2id(m, obj.mjOBJ_JOINT, "rope_joint1")
-            self._ball_qpos, self._ball_dof = int(m.jnt_qposadr[ball]), int(m.jnt_dofadr[ball])
-        self._bad_qacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
-        self._velocity = np.zeros(6)
+        # (qpos, dof) addresses of the x slide of each point mass, vehicle side first; its
+        # y and z slides follow (build_drone_xml)
+        slides = [mujoco.mj_name2id(m, obj.mjOBJ_JOINT, f"{n}_x") for n in rope_nodes(self.rope)]
+        self._nodes = [(int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])) for j in slides]
+        self._payload_qpos, self._payload_dof = self._nodes[-1]
+        self._segments = [mujoco.mj_name2id(m, obj.mjOBJ_TENDON, f"rope{k}")
+                          for k in range(1, self.rope.segments + 1)]
+        self._tension = int(m.sensor_adr[mujoco.mj_name2id(m, obj.mjOBJ_SENSOR, "rope_tension")])
+        # MuJoCo resets the state when it meets a non-finite or huge qpos, qvel or qacc (to
+        # the hover at 2 m of the MJCF, which looks plausible): any of them is an error.
+        warning = mujoco.mjtWarning
+        self._unstable = [int(w) for w in (warning.mjWARN_BADQPOS, warning.mjWARN_BADQVEL,
+                                           warning.mjWARN_BADQACC)]
+        self.reset([0.0, 0.0, 2.0, 1.0] + [0.0] * 9)
 
     @property
     def rope_length(self) -> float:
@@ -116,34 +114,31 @@ class DroneSimulator:
         return self._rope_length
 
     def set_rope_length(self, rope_length: float) -> None:
-        """Change ``L``: the tendon's range in place (effective from the next step), or for
-        the chain a rebuilt model, reset to the current vehicle state with the chain hanging."""
-        _check_rope_length(self.rope, rope_length)
-        if isinstance(self.rope, TendonRope):
-            self.model.tendon_range[self._tendon] = (0.0, rope_length)
-            self._rope_length = float(rope_length)
-        else:
-            state = self.observation
-            self._build(rope_length)
-            self.reset(state)
+        """Change ``L`` in place (``model.tendon_range``, no rebuild), from the next step.
+
+        A rope shorter than the current distance to the payload pulls it in hard: reset
+        after shortening it by more than a few per cent.
+        """
+        _check_rope_length(rope_length)
+        self.model.tendon_range[self._segments] = (0.0, rope_length / self.rope.segments)
+        self._rope_length = float(rope_length)
 
     def reset(self, state, payload_position=None) -> np.ndarray:
-        """Put the vehicle in ``state``, the payload hanging ``L`` below the CoM.
+        """Put the vehicle in ``state`` and the payload ``L`` below the CoM.
 
         Args:
             state: ``[13]`` ``[x, y, z, qw, qx, qy, qz, vx, vy, vz, bx, by, bz]`` (module
                 notes); the quaternion is normalised.
             payload_position: ``[3]`` world position, m; default ``L`` below the CoM with the
-                rope just taut (1e-9 L longer, so the limit holds the weight from the start).
-                The chain must start straight: the point must lie ``L`` from the CoM.
-                The payload moves with the CoM's velocity (the chain does not turn).
+                rope just taut (1e-9 L longer, so its limit holds the weight from the start).
+                The chain's beads start evenly spaced on the straight line to it. The
+                payload and the beads move with the CoM's velocity.
 
         Returns:
             The observation ``[13]``.
 
         Raises:
-            ValueError: for non-finite input, a quaternion whose norm is not 1 ± 1e-3, or a
-                chain payload that is not ``L`` from the CoM.
+            ValueError: for non-finite input or a quaternion whose norm is not 1 ± 1e-3.
         """
         state = _vector("state", state, 13)
         norm = np.linalg.norm(state[3:7])
@@ -151,30 +146,17 @@ class DroneSimulator:
             raise ValueError(f"state[3:7] must be a unit quaternion (qw, qx, qy, qz), its norm "
                              f"is {norm:.6g}")
         state[3:7] /= norm
-        m, d, length = self.model, self.data, self._rope_length
-        offset = (np.array([0.0, 0.0, -length * (1 + 1e-9)]) if payload_position is None
+        m, d = self.model, self.data
+        offset = (np.array([0.0, 0.0, -self._rope_length * (1 + 1e-9)])
+                  if payload_position is None
                   else _vector("payload_position", payload_position, 3) - state[0:3])
         mujoco.mj_resetData(m, d)
         d.qpos[self._qpos:self._qpos + 7] = state[0:7]
         d.qvel[self._dof:self._dof + 6] = state[7:13]
         d.ctrl[self._ctrl] = self._hover
-        if isinstance(self.rope, TendonRope):
-            d.qpos[self._payload_qpos:self._payload_qpos + 3] = state[0:3] + offset
-            d.qvel[self._payload_dof:self._payload_dof + 3] = state[7:10]
-        else:
-            distance = float(np.linalg.norm(offset))
-            if abs(distance - length) > 1e-3 * length:
-                raise ValueError(f"payload_position must lie L = {length:g} m from the CoM for "
-                                 f"the chain rope, it is {distance:.6g} m away")
-            link, rel, rot = np.zeros(4), np.zeros(4), np.zeros(9)
-            mujoco.mju_quatZ2Vec(link, -offset)  # the links hang along their -z axes
-            mujoco.mju_negQuat(rel, state[3:7])
-            mujoco.mju_mulQuat(rel, rel, link)  # the first link relative to the vehicle
-            d.qpos[self._ball_qpos:self._ball_qpos + 4] = rel
-            # Ball-joint velocities are relative to the parent, in the child's frame: the
-            # straight chain does not turn in the world while the vehicle does.
-            mujoco.mju_quat2Mat(rot, rel)
-            d.qvel[self._ball_dof:self._ball_dof + 3] = -rot.reshape(3, 3).T @ state[10:13]
+        for k, (qpos, dof) in enumerate(self._nodes, start=1):
+            d.qpos[qpos:qpos + 3] = state[0:3] + offset * (k / len(self._nodes))
+            d.qvel[dof:dof + 3] = state[7:10]
         mujoco.mj_forward(m, d)
         return self.observation
 
@@ -196,12 +178,17 @@ class DroneSimulator:
         """One sample under the thrusts in ``data.ctrl``, then ``mj_forward`` so that the
         rope force is the new state's (the data generator's path, without checks)."""
         m, d = self.model, self.data
+        start = d.time
         # One call per sample: MuJoCo loops over the substeps in C and releases the GIL.
         mujoco.mj_step(m, d, nstep=self.substeps)
         mujoco.mj_forward(m, d)
-        if d.warning[self._bad_qacc].number:
-            raise RuntimeError(f"the MuJoCo drone became unstable at t = {d.time:.4f} s "
-                               f"(thrusts {d.ctrl[self._ctrl]} N); use a smaller timestep")
+        # mj_step checks its input state; check the last substep's result now (cheap loops)
+        mujoco.mj_checkPos(m, d)
+        mujoco.mj_checkVel(m, d)
+        mujoco.mj_checkAcc(m, d)
+        if any(d.warning[w].number for w in self._unstable):
+            raise RuntimeError(f"the MuJoCo drone became unstable in the sample from t = "
+                               f"{start:.4f} s (MuJoCo has reset it); use a smaller timestep")
 
     @property
     def observation(self) -> np.ndarray:
@@ -211,31 +198,19 @@ class DroneSimulator:
 
     def read_hidden(self, out: np.ndarray) -> None:
         """Write what the observation hides into ``out [9]``: the payload's world position
-        (m) and velocity (m/s) and the rope's world force on the vehicle (N).
-
-        The force of the tendon is its limit force (:attr:`rope_tension`) along the unit
-        vector to the payload. That of the chain is minus the force part of the first link's
-        ``cfrc_int``, i.e. what the first link exerts on the vehicle; it counts the (small)
-        fluid drag on the chain and the payload as carried by the rope, because MuJoCo keeps
-        passive forces out of ``cfrc_ext``.
-        """
-        m, d = self.model, self.data
-        if isinstance(self.rope, TendonRope):
-            position = d.qpos[self._payload_qpos:self._payload_qpos + 3]
-            out[0:3], out[3:6] = position, d.qvel[self._payload_dof:self._payload_dof + 3]
-            tension = d.sensordata[self._tension]
-            if tension > 0.0:
-                offset = position - d.qpos[self._qpos:self._qpos + 3]
-                out[6:9] = offset * (tension / math.sqrt(offset @ offset))
-            else:
-                out[6:9] = 0.0
+        (m) and velocity (m/s) and the rope's world force on the vehicle (N): the limit
+        force of the first segment (:attr:`rope_tension`) along the unit vector from the CoM
+        to that segment's far end (the payload, or the chain's first bead)."""
+        d = self.data
+        out[0:3] = d.qpos[self._payload_qpos:self._payload_qpos + 3]
+        out[3:6] = d.qvel[self._payload_dof:self._payload_dof + 3]
+        tension = d.sensordata[self._tension]
+        if tension > 0.0:
+            first = self._nodes[0][0]
+            offset = d.qpos[first:first + 3] - d.qpos[self._qpos:self._qpos + 3]
+            out[6:9] = offset * (tension / math.sqrt(offset @ offset))
         else:
-            out[0:3] = d.xpos[self._payload]
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._payload,
-                                     self._velocity, 0)
-            out[3:6] = self._velocity[3:6]
-            mujoco.mj_rnePostConstraint(m, d)
-            out[6:9] = -d.cfrc_int[self._first_link, 3:6]
+            out[6:9] = 0.0
 
     def _hidden(self) -> np.ndarray:
         out = np.empty(9)
@@ -260,11 +235,8 @@ class DroneSimulator:
 
     @property
     def rope_tension(self) -> float:
-        """Magnitude of the rope force, N: the tendon's limit force (sensor
-        ``tendonlimitfrc``, the constraint force of the tendon's limit row in ``efc_force``),
-        or ``|rope_force|`` of the chain."""
-        if isinstance(self.rope, ChainRope):
-            return float(np.linalg.norm(self.rope_force))
+        """Tension of the rope at the vehicle, N: the first segment's tendon-limit force (the
+        sensor ``tendonlimitfrc``, i.e. that limit's row of ``efc_force``); 0 when slack."""
         return float(self.data.sensordata[self._tension])
 
     @property
@@ -286,8 +258,8 @@ class DronePlant(Plant):
     :meth:`hidden` is what an oracle may read.
     """
 
-    def __init__(self, rope_length: float = 1.0, rope: str | TendonRope | ChainRope = "tendon",
-                 *, timestep: float = 1e-4, sample_time: float = 0.01,
+    def __init__(self, rope_length: float = 1.0, rope: str | Rope = "tendon", *,
+                 timestep: float = 1e-4, sample_time: float = 0.01,
                  payload_mass: float = PAYLOAD_MASS) -> None:
         self.simulator = DroneSimulator(rope_length, rope, timestep=timestep,
                                         sample_time=sample_time, payload_mass=payload_mass)
@@ -300,7 +272,8 @@ class DronePlant(Plant):
 
     def hidden(self) -> dict[str, float]:
         """The rope force on the vehicle (N, world), its tension and the payload position (m)."""
-        force, position = self.simulator.rope_force, self.simulator.payload_position
+        hidden = self.simulator._hidden()
+        position, force = hidden[0:3], hidden[6:9]
         return {"rope_fx": float(force[0]), "rope_fy": float(force[1]),
                 "rope_fz": float(force[2]), "rope_tension": float(np.linalg.norm(force)),
                 "payload_x": float(position[0]), "payload_y": float(position[1]),
