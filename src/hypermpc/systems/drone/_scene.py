@@ -30,11 +30,12 @@ The simulator is :mod:`hypermpc.systems.drone.sim` (which re-exports the public 
 
 from __future__ import annotations
 
-import math
 import numbers
 from dataclasses import dataclass
 
 import numpy as np
+
+from hypermpc.systems._physics import check_positive as _check_positive
 
 __all__ = [
     "GRAVITY", "VEHICLE_MASS", "PAYLOAD_MASS", "ROLL_ARM", "PITCH_ARM", "YAW_COEFFICIENT",
@@ -116,12 +117,6 @@ STATE_NAMES = ("x", "y", "z", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "bx", "b
 
 _MIN_ROPE_LENGTH = 1e-3
 
-
-def _check_positive(name: str, value: float, allow_zero: bool = False) -> None:
-    ok = isinstance(value, numbers.Real) and (value >= 0 if allow_zero else value > 0)
-    if not (ok and math.isfinite(value)):
-        raise ValueError(f"{name} must be a finite number {'>=' if allow_zero else '>'} 0, "
-                         f"got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -278,11 +273,3 @@ def build_drone_xml(rope_length: float = 1.0, rope: str | Rope = "tendon",
 """
 
 
-def _substeps(sample_time: float, timestep: float) -> int:
-    _check_positive("sample_time", sample_time)
-    _check_positive("timestep", timestep)
-    k = round(sample_time / timestep)
-    if k < 1 or abs(k * timestep - sample_time) > 1e-9 * sample_time:
-        raise ValueError(f"sample_time {sample_time!r} s must be an integer multiple of the "
-                         f"physics timestep {timestep!r} s")
-    return k

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from hypermpc.mpc.closed_loop import Plant
+from hypermpc.systems._physics import substeps as _substeps
 from hypermpc.systems.drone._scene import (
     ALLOCATION,
     CHAIN,
@@ -39,7 +40,6 @@ from hypermpc.systems.drone._scene import (
     YAW_COEFFICIENT,
     Rope,
     _check_rope_length,
-    _substeps,
     as_rope,
     build_drone_xml,
     rope_nodes,

@@ -30,6 +30,8 @@ import mujoco
 import numpy as np
 
 from hypermpc.mpc.closed_loop import Plant
+from hypermpc.systems._physics import check_positive as _check_positive
+from hypermpc.systems._physics import substeps as _substeps
 
 __all__ = [
     "build_pendulum_xml",
@@ -95,12 +97,6 @@ def _gear_spheres(backlash_deg: float | None) -> str:
         for i, a in enumerate(angles)
     )
 
-
-def _check_positive(name: str, value: float, allow_zero: bool = False) -> None:
-    ok = value >= 0 if allow_zero else value > 0
-    if not (math.isfinite(value) and ok):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
 
 
 def build_pendulum_xml(backlash_deg: float | None = 15.0, timestep: float = 1e-4,
@@ -197,14 +193,6 @@ def build_pendulum_xml(backlash_deg: float | None = 15.0, timestep: float = 1e-4
 """
 
 
-def _substeps(sample_time: float, timestep: float) -> int:
-    _check_positive("sample_time", sample_time)
-    _check_positive("timestep", timestep)
-    k = round(sample_time / timestep)
-    if k < 1 or abs(k * timestep - sample_time) > 1e-9 * sample_time:
-        raise ValueError(f"sample_time {sample_time!r} s must be an integer multiple of the "
-                         f"physics timestep {timestep!r} s")
-    return k
 
 
 class PendulumSimulator:
