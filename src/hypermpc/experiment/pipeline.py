@@ -297,7 +297,7 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
                                config.stride_test)
         errors, predicted, theta_half = evaluate_windows(
             predictor, to_batch(windows, float_dtype(predictor)), dt=config.sample_time,
-            weights=np.asarray(config.state_weights))
+            weights=np.asarray(config.state_weights), columns=_base_columns(predictor, config))
         results[row] = {"errors": errors, "predicted": predicted, "theta_half": theta_half,
                         "windows": windows, "predictor": predictor, "config": config,
                         "run_dir": str(run_dir)}
@@ -312,6 +312,13 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
         # the reference's improvement is exactly 0 by definition, not -0.00 from rounding
         res["metrics"] = replace(metrics, improvement_pct=0.0) if is_ref else metrics
     return results
+
+
+def _base_columns(predictor, config: RunConfig) -> tuple[int, ...] | None:
+    """The analytic model's parameters among a predictor's (a residual variant appends its
+    network's weights, constant over the horizon, which θ of the results leaves out)."""
+    n_base = len(config.model_signature["parameters"])
+    return None if predictor.model.n_params == n_base else tuple(range(n_base))
 
 
 def _same_windows(a: RunConfig, b: RunConfig) -> bool:

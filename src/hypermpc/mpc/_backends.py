@@ -13,6 +13,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from hypermpc.mpc._linearise import build_linearisation
 from hypermpc.mpc.ocp import OCP
 
 __all__ = ["GaussNewtonSQP", "Ipopt", "kkt_residual", "HPIPM_DEFAULTS", "HPIPM_RETRY",
@@ -102,7 +103,7 @@ class GaussNewtonSQP:
     def __init__(self, ocp: OCP, max_iter: int, tol: float, must_converge: bool,
                  qp_solver: str = "hpipm", qp_options: dict | None = None,
                  hessian_regularisation: float = 0.0, qp_accept_tol: float = 0.0,
-                 qp_retry: dict | bool = True):
+                 qp_retry: dict | bool = True, compile: bool = True):
         if max_iter < 1:
             raise ValueError(f"max_iter must be >= 1, got {max_iter}")
         if hessian_regularisation < 0:
@@ -117,29 +118,11 @@ class GaussNewtonSQP:
         self.max_iter, self.tol, self.must_converge = max_iter, tol, must_converge
         self.accept_tol = qp_accept_tol
         tr = ocp.transcription
-        hessian, gradient = ca.hessian(tr.objective, tr.w)
-        if hessian_regularisation > 0:
-            hessian = hessian + hessian_regularisation * ca.SX.eye(tr.w.shape[0])
-        jac = ca.jacobian(tr.constraints, tr.w)
-        nx, n_w = ocp.nx, tr.w.shape[0]
-        x0 = ca.SX.sym("x0", nx)
-        # QP bounds on the step Δw; node 0 is pinned to the measured state.
-        lower = ca.vertcat(x0 - tr.w[:nx], ca.DM(tr.w_lower[nx:]) - tr.w[nx:])
-        upper = ca.vertcat(x0 - tr.w[:nx], ca.DM(tr.w_upper[nx:]) - tr.w[nx:])
-        # The sum of every entry is NaN/inf iff one entry is: a one-number finiteness check
-        # that saves converting the sparse matrices to NumPy on every call.
-        checksum = (ca.sum1(ca.vec(hessian)) + ca.sum1(gradient) + ca.sum1(ca.vec(jac))
-                    + ca.sum1(tr.constraints))
-        # QP bounds on A·Δw: the gaps closed (−g), the soft-bound rows within their bounds.
-        g_lower = ca.DM(tr.g_lower) - tr.constraints
-        g_upper = ca.DM(tr.g_upper) - tr.constraints
-        # One SX function of one stacked input z = [w, x0, θ, x_ref] for the whole horizon:
-        # each NumPy argument converted to CasADi has a fixed cost, so one argument and
-        # bounds computed in CasADi keep the Python overhead per iteration small; SX is
-        # evaluated by CasADi's virtual machine (no JIT compiler needed).
-        self.linearise = ca.Function(
-            "linearise", [ca.vertcat(tr.w, x0, tr.theta, tr.x_ref)],
-            [hessian, gradient, jac, g_lower, g_upper, lower, upper, checksum])
+        # the QP's Hessian, gradient, constraint Jacobian and bounds in one function of one
+        # stacked input z = [w, x0, θ, x_ref], per-stage blocks as native code when possible
+        self.linearise, h_sparsity, a_sparsity = build_linearisation(
+            ocp, hessian_regularisation, compile)
+        n_w = tr.w.shape[0]
         self.n_w = n_w
         options: dict[str, Any] = {"error_on_fail": False, **QP_SILENT[qp_solver]}
         if qp_solver == "hpipm":
@@ -151,7 +134,7 @@ class GaussNewtonSQP:
                            ng=list(tr.ng), **HPIPM_DEFAULTS)
         options.update(qp_options or {})
         self.inf = float(options.get("inf", 1e8)) if qp_solver == "hpipm" else np.inf
-        structure = {"h": hessian.sparsity(), "a": jac.sparsity()}
+        structure = {"h": h_sparsity, "a": a_sparsity}
         self.qp = ca.conic("mpc_qp", qp_solver, structure, options)
         # The retry: the same QP again with more careful settings when the first solve did
         # not converge (built once here, used only then).

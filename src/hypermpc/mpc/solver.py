@@ -136,9 +136,9 @@ class MPCSolveError(RuntimeError):
 
 
 _OPTIONS = {"rti": {"max_iter", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol", "qp_retry"},
+                    "qp_accept_tol", "qp_retry", "compile"},
             "sqp": {"max_iter", "tol", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol", "qp_retry"},
+                    "qp_accept_tol", "qp_retry", "compile"},
             "ipopt": {"ipopt_options"}}
 
 

@@ -169,8 +169,13 @@ def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarra
     return step
 
 
-def make_eval_fn(*, basis: np.ndarray, dt: float, n_steps: int, weights: np.ndarray):
-    """Jitted ``(predictor, batch) -> (window errors [B], states [B, H, nx], theta_half)``."""
+def make_eval_fn(*, basis: np.ndarray, dt: float, n_steps: int, weights: np.ndarray,
+                 columns: tuple[int, ...] | None = None):
+    """Jitted ``(predictor, batch) -> (window errors [B], states [B, H, nx], theta_half)``.
+
+    ``columns``: the parameters of ``theta_half`` returned (default all; a residual model's
+    hundreds of network weights are constant and would only fill the memory).
+    """
     basis = np.asarray(basis)
     weights = np.asarray(weights)
 
@@ -180,6 +185,8 @@ def make_eval_fn(*, basis: np.ndarray, dt: float, n_steps: int, weights: np.ndar
         pred, _, theta_half = predict_batch(predictor, batch, jnp.asarray(basis, dtype), dt,
                                             n_steps)
         errors = window_errors(pred, batch.states[:, : n_steps + 1], jnp.asarray(weights, dtype))
+        if columns is not None:
+            theta_half = theta_half[..., jnp.asarray(columns)]
         return errors, pred, theta_half
 
     return evaluate

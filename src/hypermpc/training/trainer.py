@@ -84,17 +84,23 @@ def to_batch(windows: Windows, dtype=jnp.float32) -> Batch:
 
 
 def evaluate_windows(predictor: Predictor, data: Batch, *, dt: float, weights: np.ndarray,
-                     batch_size: int = 256, eval_fn=None):
+                     batch_size: int = 256, eval_fn=None, keep: bool = True,
+                     columns: tuple[int, ...] | None = None):
     """Long-horizon errors of every window (no noise).
+
+    Args:
+        keep: also return the predicted states and θ (False: errors only, e.g. validation).
+        columns: the parameters of θ returned (default all; see ``make_eval_fn``).
 
     Returns:
         ``(errors [N], predicted states [N, H, nx], theta [N, 2H - 1 or 1, P])`` as numpy
-        (one row of θ for predictors that are constant over the horizon).
+        (one row of θ for predictors that are constant over the horizon); the last two are
+        None without ``keep``.
     """
     n, horizon = data.states.shape[0], data.states.shape[1]
     if eval_fn is None:
         eval_fn = make_eval_fn(basis=parameter_basis(predictor.n_control_points, horizon - 1),
-                               dt=dt, n_steps=horizon - 1, weights=weights)
+                               dt=dt, n_steps=horizon - 1, weights=weights, columns=columns)
     errors, states, thetas = [], [], []
     for start in range(0, n, batch_size):
         idx = np.arange(start, start + batch_size)
@@ -102,8 +108,11 @@ def evaluate_windows(predictor: Predictor, data: Batch, *, dt: float, weights: n
         batch = data.take(jnp.asarray(np.where(valid, idx, n - 1)))  # pad: fixed shapes
         err, pred, theta = eval_fn(predictor, batch)
         errors.append(np.asarray(err)[valid])
-        states.append(np.asarray(pred)[valid])
-        thetas.append(np.asarray(theta)[valid])
+        if keep:
+            states.append(np.asarray(pred)[valid])
+            thetas.append(np.asarray(theta)[valid])
+    if not keep:
+        return np.concatenate(errors), None, None
     return np.concatenate(errors), np.concatenate(states), np.concatenate(thetas)
 
 
@@ -187,7 +196,7 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
         initial_val = RunHistory.read(run_dir).initial_val_error
     elif run_dir is not None:  # for the record only: selection never returns these weights
         err, _, _ = evaluate_windows(predictor, val_data, dt=dt, weights=weights,
-                                     batch_size=config.val_batch, eval_fn=eval_fn)
+                                     batch_size=config.val_batch, eval_fn=eval_fn, keep=False)
         initial_val = float(np.mean(err)) if np.isfinite(np.mean(err)) else None
 
     def record(status: str, reason: str = "") -> None:
@@ -223,7 +232,8 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
                 break
             current = eqx.combine(params, static)
             val_err, _, _ = evaluate_windows(current, val_data, dt=dt, weights=weights,
-                                             batch_size=config.val_batch, eval_fn=eval_fn)
+                                             batch_size=config.val_batch, eval_fn=eval_fn,
+                                             keep=False)
             val_error = float(np.mean(val_err))
             history.append({"epoch": epoch, "train_loss": float(np.mean(losses)),
                             "val_error": val_error, "elapsed_s": time.perf_counter() - t0})
