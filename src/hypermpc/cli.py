@@ -192,7 +192,8 @@ def systems() -> None:
         kind = "simulated" if s.data.generate else f"data: {s.data.help}"
         click.echo(f"{name} ({s.model.name}, {kind}): presets {', '.join(s.presets)}; "
                    f"predictors {', '.join(s.predictor_names)}"
-                   + "".join(f"; task {t.name}: {', '.join(t.controllers)}" for t in s.tasks))
+                   + "".join(f"; task {t.name}: {', '.join(t.controllers)}" for t in s.tasks)
+                   + "".join(f"; study {st.name}: {st.help}" for st in s.studies))
 
 
 def _generate_params(system) -> list[click.Parameter]:
@@ -351,6 +352,36 @@ def reproduce(ctx, system, out_dir, data_path, seed, reuse_runs, overwrite, work
     if payload.get("failed_jobs"):
         _fail("these jobs failed (results of the others are written): "
               + "; ".join(f"{n}: {e}" for n, e in payload["failed_jobs"].items()), EXIT_JOBS)
+
+
+def _study_params(system) -> list[click.Parameter]:
+    options = {o.flag: o for st in (system.studies if system else ()) for o in st.options}
+    return [click.Option(["--preset"], default="quick", show_default=True,
+                         type=_choice(system.presets if system else ()),
+                         help="Preset of the runs the study trains."),
+            *(_click_option(o) for o in options.values())]
+
+
+@main.command(cls=SystemCommand, system_params=_study_params)
+@_system_arg
+@click.argument("name", metavar="STUDY")
+@click.option("--out", "out_dir", required=True, type=click.Path(),
+              help="Output folder of the study (its data, runs, results and report).")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Processes of the job pool (default: min(2, CPU cores)).")
+@click.pass_context
+@_user_errors
+def study(ctx, system, name, out_dir, workers, preset, **extra):
+    """Run one of SYSTEM's studies beyond the paper's tables (`hypermpc systems` lists them)."""
+    from hypermpc.experiment.jobs import default_workers
+
+    sysdef = ctx.meta["system"]
+    declared = sysdef.study(name)
+    settings = _apply_options(declared.options, dict(declared.defaults), extra)
+    out = _writable_folder(out_dir)
+    declared.run(sysdef, preset, out, settings, workers=workers or default_workers(),
+                 log=_echo)
+    click.echo(f"wrote the {name} study to {out}")
 
 
 def _control_params(system) -> list[click.Parameter]:

@@ -18,10 +18,11 @@ from hypermpc.experiment.system import (
     Oracle,
     Preset,
     Section,
+    Study,
     System,
 )
 
 __all__ = ["Check", "evaluate_checks", "render_checks", "get_system", "register_system",
            "system_names", "system_of", "ChoiceError", "ClosedLoop", "ClosedLoopFigure",
-           "DataSource", "Option", "Oracle", "Preset", "Section", "System", "reproduce"]
+           "DataSource", "Option", "Oracle", "Preset", "Section", "Study", "System", "reproduce"]
 

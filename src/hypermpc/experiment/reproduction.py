@@ -40,7 +40,8 @@ from hypermpc.mpc.closed_loop import episode_record, run_controller
 from hypermpc.training.checkpoint import RunHistory
 from hypermpc.training.trainer import TrainingDiverged
 
-__all__ = ["reproduce", "Context", "resolve_data"]
+__all__ = ["reproduce", "Context", "resolve_data", "make_task", "train_job", "control_job",
+           "generate_job"]
 
 
 @dataclass
@@ -82,9 +83,9 @@ class Context:
         return evaluate_runs(self.data_path, [self.runs_dir / n for n in names], split=split)
 
 
-# --- jobs (module-level: they run in worker processes) -----------------------------------
+# --- jobs (module-level: they run in worker processes; studies build on them too) --------
 
-def _train_job(system_ref: str, name: str, spec_name: str, data_path: str, run_dir: str,
+def train_job(system_ref: str, name: str, spec_name: str, data_path: str, run_dir: str,
                preset_name: str, seed: int, init_run: str | None, reuse: bool,
                verbose: bool) -> dict:
     system = get_system(system_ref)
@@ -108,19 +109,21 @@ def _train_job(system_ref: str, name: str, spec_name: str, data_path: str, run_d
             "batch_size": spec.batch_size}
 
 
-def _generate_job(system_ref: str, out_dir: str, n_episodes: int, seed: int,
+def generate_job(system_ref: str, out_dir: str, n_episodes: int, seed: int,
                   options: dict, overwrite: bool) -> str:
     generated_dataset(out_dir, get_system(system_ref).data.generate, n_episodes, seed,
                       options, overwrite=overwrite)
     return out_dir
 
 
-def _control_job(system_ref: str, task_name: str, preset_name: str, controller: str,
-                 run_dir: str, oracle: str | None, data_path: str) -> dict:
+def control_job(system_ref: str, task_name: str, preset_name: str, controller: str,
+                 run_dir: str, oracle: str | None, data_path: str,
+                 overrides: dict | None = None) -> dict:
     system = get_system(system_ref)
     decl = system.task(task_name)
-    return run_controller(make_task(system, decl, decl.settings_for(preset_name), data_path),
-                          run_dir, oracle=oracle, name=controller)
+    settings = replace(decl.settings_for(preset_name), **(overrides or {}))
+    return run_controller(make_task(system, decl, settings, data_path), run_dir, oracle=oracle,
+                          name=controller)
 
 
 def make_task(system: System, decl, settings, data_path=None):
@@ -183,7 +186,7 @@ def _jobs(system: System, preset: Preset, out: Path, data_path: Path, seed: int,
     jobs = []
     for spec in preset.predictors:
         init = str(runs / spec.init_from) if spec.init_from else None
-        jobs.append(Job(f"train:{spec.name}", _train_job,
+        jobs.append(Job(f"train:{spec.name}", train_job,
                         (ref, spec.name, spec.name, str(data_path), str(runs / spec.name),
                          pname, seed, init, reuse, verbose),
                         after=(f"train:{spec.init_from}",) if spec.init_from else (),
@@ -201,16 +204,16 @@ def _jobs(system: System, preset: Preset, out: Path, data_path: Path, seed: int,
                 run_dir = runs / f"{oracle.name}_base"
                 data = out / f"data_{oracle.name}"
                 episodes = oracle.episodes.get(pname, preset.n_episodes)
-                jobs.append(Job(f"data:{oracle.name}", _generate_job,
+                jobs.append(Job(f"data:{oracle.name}", generate_job,
                                 (ref, str(data), episodes, seed + 1, dict(oracle.data),
                                  overwrite), cost=0.6 * episodes))
-                jobs.append(Job(after, _train_job,
+                jobs.append(Job(after, train_job,
                                 (ref, f"{oracle.name}_base", base, str(data), str(run_dir),
                                  pname, seed, None, reuse, verbose),
                                 after=(f"data:{oracle.name}",), cost=_train_cost(preset, base)))
             if base not in preset.names:
                 continue
-            jobs.append(Job(f"control:{decl.name}:{controller}", _control_job,
+            jobs.append(Job(f"control:{decl.name}:{controller}", control_job,
                             (ref, decl.name, pname, controller, str(run_dir),
                              None if oracle is None else oracle.name, str(data_path)),
                             after=(after,), cost=cost))

@@ -18,7 +18,7 @@ from hypermpc.predictors import PREDICTOR_NAMES, PredictorSpec
 from hypermpc.training.config import TrainConfig
 
 __all__ = ["Preset", "Option", "DataSource", "Oracle", "ClosedLoopFigure", "ClosedLoop",
-           "Section", "System", "ChoiceError"]
+           "Section", "Study", "System", "ChoiceError"]
 
 
 class ChoiceError(LookupError):
@@ -262,6 +262,26 @@ class Section:
 
 
 @dataclass(frozen=True)
+class Study:
+    """A study beyond the main experiment (``hypermpc study SYSTEM NAME``), e.g. a sweep.
+
+    Attributes:
+        name: its name on the command line.
+        help: one line for ``--help``.
+        run: ``(system, preset name, out folder, settings dict, *, workers, log) -> results``
+            (the study writes its own files into the folder).
+        options: its command-line options (``field``: a key of the settings dict).
+        defaults: the settings dict before options.
+    """
+
+    name: str
+    help: str
+    run: Callable[..., dict]
+    options: tuple[Option, ...] = ()
+    defaults: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class System:
     """One experiment system.
 
@@ -283,6 +303,7 @@ class System:
         sections: the system's own report sections.
         figures: ``context -> [Path]`` prediction figures (rollouts, parameters).
         docs: the file in the repository that explains decisions and differences.
+        studies: studies beyond the main experiment (``hypermpc study``).
         source: the reference the system was loaded from (a user's system), else None.
     """
 
@@ -302,6 +323,7 @@ class System:
     sections: tuple[Section, ...] = ()
     figures: Callable[[Any], list[Path]] | None = None
     docs: str | None = None
+    studies: tuple[Study, ...] = ()
     source: str | None = None
 
     def __post_init__(self) -> None:
@@ -319,6 +341,12 @@ class System:
             return self.presets[name]
         except KeyError:
             return _choose("preset", name, self.presets, f"system {self.name!r}")
+
+    def study(self, name: str) -> Study:
+        for study in self.studies:
+            if study.name == name:
+                return study
+        return _choose("study", name, [s.name for s in self.studies], f"system {self.name!r}")
 
     def task(self, name: str | None = None) -> ClosedLoop:
         if not self.tasks:

@@ -23,6 +23,7 @@ from hypermpc.experiment import (
     Oracle,
     Preset,
     Section,
+    Study,
     System,
 )
 from hypermpc.experiment.figures import pick_windows, rollout_figure
@@ -31,6 +32,7 @@ from hypermpc.models import QUADROTOR
 from hypermpc.models.quadrotor import GRAVITY, PAYLOAD_MASS
 from hypermpc.predictors import HyperDynamicsConfig, HyperPMConfig, PredictorSpec, ResidualConfig
 from hypermpc.systems.drone.data import generate_drone_data
+from hypermpc.systems.drone.study import DEFAULTS, rope_length_study
 from hypermpc.systems.drone.tracking import Tracking, TrackingConfig
 from hypermpc.training import TrainConfig
 
@@ -192,4 +194,14 @@ DRONE_SYSTEM = System(
                       _by_base, _render_by_base),
               Section("tracking_relative", "Tracking cost relative to `const_l` (paper: drone "
                       "figure)", _relative, _render_relative)),
-    figures=_figures, docs="docs/drone.md")
+    figures=_figures, docs="docs/drone.md",
+    studies=(Study("rope-length", "prediction against rope length (paper C.5) and tracking with "
+                   "other lengths than trained", rope_length_study, options=(
+                       Option("--lengths", "Rope lengths of the datasets, m (comma-separated).",
+                              "lengths", str),
+                       Option("--predictors", "Predictors trained at each length.",
+                              "predictors", str),
+                       Option("--train-length", "Length whose models fly the other lengths, m.",
+                              "train_length", float, 1e-3),
+                       Option("--fly-lengths", "The plant's rope lengths for tracking, m.",
+                              "fly_lengths", str)), defaults=DEFAULTS),))

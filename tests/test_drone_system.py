@@ -1,0 +1,84 @@
+"""The drone system end to end on tiny settings: data, the nominal and residual predictors,
+tracking with every controller and both oracles, results and report."""
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from hypermpc.cli import main
+from hypermpc.experiment import get_system
+from hypermpc.systems.drone.tracking import Tracking, TrackingConfig
+
+
+@pytest.mark.slow
+def test_reproduce_tiny_runs_every_predictor_and_controller(tmp_path):
+    out = tmp_path / "drone"
+    result = CliRunner().invoke(main, ["reproduce", "drone", "--preset", "tiny", "--out",
+                                       str(out)])
+    assert result.exit_code == 0, result.output
+    results = json.loads((out / "results.json").read_text())
+    names = ["const_l", "hd_l", "hyperpm", "hyperpm_eac", "res", "hd_l_res", "hyperpm_res"]
+    assert list(results["prediction"]) == names
+    assert results["prediction"]["const_l"]["improvement_pct"] == 0.0
+    controllers = ["const_l", "hd_l", "hyperpm", "hyperpm_eac", "oracle", "res", "hd_l_res",
+                   "hyperpm_res", "oracle_res"]
+    assert list(results["mpc"]) == controllers
+    for row in results["mpc"].values():
+        assert row["n_episodes"] == 1 and np.isfinite(row["cost_mean"])
+        assert row["position_rmse_median"] >= 0
+    rows = results["prediction_by_base"]
+    assert rows["hyperpm_res"]["base"] == "res" and rows["hyperpm"]["base"] == "const_l"
+    assert rows["res"]["improvement_pct"] == 0.0
+    relative = results["tracking_relative"]
+    assert relative["const_l"]["cost_relative_to_const_l"] == 1.0
+    # the residual runs carry the frozen network and predict only the three forces
+    config = json.loads((out / "runs" / "hyperpm_res" / "config.json").read_text())
+    assert config["predictor"]["residual"]["outputs"] == [7, 8, 9]
+    assert config["init_run"].endswith("res")
+    report = (out / "report.md").read_text()
+    for text in ("0.0176", "Prediction by base model", "docs/drone.md", "`oracle_res`"):
+        assert text in report
+    for png in ("prediction_rollouts.png", "hyperpm_forces.png", "mpc_tracking.png"):
+        assert (out / "figures" / png).stat().st_size > 10_000
+
+
+def test_the_oracle_holds_the_measured_rope_force_on_the_vehicles_own_mass():
+    class Plant:
+        def hidden(self):
+            return {"rope_fx": 1.0, "rope_fy": -2.0, "rope_fz": -4.9}
+
+    task = Tracking.__new__(Tracking)  # the oracle needs no data
+    task.settings = TrackingConfig(n_nodes=7)
+    theta = get_system("drone").model.nominal
+    oracle = task.oracle("oracle", theta, Plant())
+    out = oracle(None, None, None)
+    assert out.shape == (7, theta.size)
+    assert np.all(out[:, 0] == 1.325) and np.all(out[:, 7:10] == [1.0, -2.0, -4.9])
+    assert np.all(out[:, 1:7] == theta[1:7])
+
+
+def test_tracking_follows_the_recorded_positions_and_scores_them(tmp_path):
+    from hypermpc.data import Dataset, DatasetSchema, Episode
+
+    states = np.zeros((400, 13))
+    states[:, 0] = np.linspace(0, 2, 400)  # a straight line in x at 2 m
+    states[:, 2], states[:, 3] = 2.0, 1.0
+    schema = DatasetSchema(model="quadrotor", sample_time=0.01,
+                           states={n: n for n in get_system("drone").model.state_names},
+                           controls={f"t{k}": f"t{k}" for k in range(1, 5)})
+    data = Dataset(schema, (Episode("0", np.arange(400) * 0.01, states, np.zeros((400, 4))),))
+    task = Tracking(TrackingConfig(n_nodes=10, episode_s=1.0, cost_from_s=0.5), data)
+    start = task.begin_episode(task.initial_conditions()[0])
+    assert np.allclose(start[:3], [0, 0, 2]) and start[3] == 1.0
+    reference = task.reference(395)
+    assert reference.shape == (11, 13) and np.allclose(reference[-1, 0], 2.0)  # held at the end
+    on_track = states[:101].copy()
+    score = task.score(on_track, np.full((100, 4), task.initial_control()[0]))
+    assert score.cost == pytest.approx(0.0, abs=1e-9) and score.success
+    off = on_track.copy()
+    off[:, 1] += 1.0  # one metre to the side
+    score = task.score(off, np.full((100, 4), task.initial_control()[0]))
+    assert not score.success and score.metrics["position_rmse"] == pytest.approx(1.0)
+    assert score.cost == pytest.approx(100.0 * 50)  # q_eval y = 100 over the 50 scored steps
