@@ -36,8 +36,16 @@ def test_compiled_and_virtual_machine_linearisations_agree_exactly(make, tmp_pat
     assert sorted(p.name for p in tmp_path.glob("*.so")) == libraries  # … and reused
     for _ in range(3):
         z = rng.normal(size=fast.function.size1_in(0))
-        for a, b in zip(fast(z), slow(z), strict=True):
+        *blocks_fast, sum_fast = fast(z)
+        *blocks_slow, sum_slow = slow(z)
+        for a, b in zip(blocks_fast, blocks_slow, strict=True):
             assert np.array_equal(ca.DM(a).full(), ca.DM(b).full())  # same bits, any pattern
+        # the checksum only tells finite from not (the compiled one leaves out constants)
+        assert np.isfinite(float(sum_fast)) and np.isfinite(float(sum_slow))
+        poisoned = z.copy()
+        poisoned[0] = np.nan
+        assert not np.isfinite(float(fast(poisoned)[-1]))
+        assert not np.isfinite(float(slow(poisoned)[-1]))
         for a, b in zip(again(z), fast(z), strict=True):
             assert np.array_equal(ca.DM(a).full(), ca.DM(b).full())
 

@@ -116,8 +116,10 @@ def build_linearisation(ocp: OCP, regularisation: float = 0.0, compile: bool = T
     constraints = ca.vertcat(*values)
     lower = ca.vertcat(x0 - w[:nx], ca.DM(tr.w_lower[nx:]) - w[nx:])
     upper = ca.vertcat(x0 - w[:nx], ca.DM(tr.w_upper[nx:]) - w[nx:])
-    checksum = (ca.sum1(ca.vec(hessian)) + ca.sum1(gradient) + ca.sum1(ca.vec(jacobian))
-                + ca.sum1(constraints))
+    # the finiteness check, over the stage blocks the assembled matrices are made of (a sum
+    # over the assembled MX matrices is a dense product: 50 ms a call at the drone's N = 160)
+    checksum = (ca.sum1(ca.vec(hess)) + ca.sum1(ca.vec(hess_n)) + ca.sum1(gradient)
+                + ca.sum1(ca.vec(jac)) + ca.sum1(constraints))
     function = ca.Function("linearise", [z], [
         hessian, gradient, jacobian, ca.DM(tr.g_lower) - constraints,
         ca.DM(tr.g_upper) - constraints, lower, upper, checksum])
