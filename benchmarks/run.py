@@ -13,6 +13,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import datagen  # noqa: E402
+import drone_datagen  # noqa: E402
 import drone_mpc  # noqa: E402
 import inference  # noqa: E402
 import mpc  # noqa: E402
@@ -22,7 +23,8 @@ import train_step  # noqa: E402
 def main() -> dict:
     results = {"machine": platform.processor() or platform.machine()}
     for name, module in (("train_step", train_step), ("inference", inference),
-                         ("datagen", datagen), ("mpc", mpc), ("drone_mpc", drone_mpc)):
+                         ("datagen", datagen), ("mpc", mpc),
+                         ("drone_datagen", drone_datagen), ("drone_mpc", drone_mpc)):
         figures = module.run()
         print(f"{name}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                       for k, v in figures.items()), flush=True)
