@@ -40,7 +40,8 @@ def test_reproduce_tiny_runs_every_predictor_and_controller(tmp_path):
     report = (out / "report.md").read_text()
     for text in ("0.0176", "Prediction by base model", "docs/drone.md", "`oracle_res`"):
         assert text in report
-    for png in ("prediction_rollouts.png", "hyperpm_forces.png", "mpc_tracking.png"):
+    for png in ("prediction_rollouts.png", "hyperpm_forces.png", "mpc_tracking.png",
+                "mpc_tracking_3d.png", "mpc_hyperpm_parameters.png"):
         assert (out / "figures" / png).stat().st_size > 10_000
 
 

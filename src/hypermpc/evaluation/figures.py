@@ -69,14 +69,15 @@ def plot_rollouts(path: Path, t: np.ndarray, truth: np.ndarray,
 
 
 def plot_parameter_trajectories(path: Path, t: np.ndarray, theta: np.ndarray,
-                                parameter_names: Sequence[str], hidden: np.ndarray,
+                                parameter_names: Sequence[str], hidden: np.ndarray | None,
                                 hidden_label: str, theta_const: np.ndarray,
                                 window_labels: Sequence[str],
                                 show: Sequence[int] | None = None,
                                 title: str = "HyperPM parameter trajectories vs the "
                                 "simulator's hidden backlash state",
-                                hidden_limits: tuple[float, float] | None = (-0.05, 1.05)
-                                ) -> Path:
+                                hidden_limits: tuple[float, float] | None = (-0.05, 1.05),
+                                needed: np.ndarray | None = None, needed_label: str = "",
+                                label: str = "HyperPM") -> Path:
     """HyperPM's predicted parameter trajectories next to a hidden simulator signal.
 
     Args:
@@ -90,21 +91,34 @@ def plot_parameter_trajectories(path: Path, t: np.ndarray, theta: np.ndarray,
         title: figure title.
         hidden_limits: y-limits of the hidden signal's row (None: automatic, e.g. for a
             measured signal such as the longitudinal acceleration).
+        needed: optional ``[W, H, P]`` the parameter values the model would need (NaN where
+            not known), drawn over each parameter's row; with it ``hidden`` may be None
+            (no hidden row).
+        needed_label: its legend entry.
+        label: the predictor's legend entry.
     """
     show = list(range(theta.shape[2])) if show is None else list(show)
-    n_win = theta.shape[0]
-    fig, axes = plt.subplots(len(show) + 1, n_win, figsize=(4.2 * n_win, 2.2 * (len(show) + 1)),
+    n_win, extra = theta.shape[0], hidden is not None
+    n_rows = len(show) + extra
+    fig, axes = plt.subplots(n_rows, n_win, figsize=(4.2 * n_win, 2.2 * n_rows + 0.4),
                              squeeze=False, sharex=True)
     for w in range(n_win):
         for r, p in enumerate(show):
             ax = axes[r, w]
-            ax.plot(t, theta[w, :, p], color="tab:red", lw=1.6, label="HyperPM")
+            if needed is not None and np.isfinite(needed[w, :, p]).any():
+                ax.plot(t, needed[w, :, p], color="black", lw=1.0, alpha=0.7,
+                        label=needed_label)
+            ax.plot(t, theta[w, :, p], color="tab:red", lw=1.6, label=label)
             ax.axhline(theta_const[p], color="tab:blue", ls="--", lw=1, label="θ_const")
             if w == 0:
                 ax.set_ylabel(parameter_names[p])
             if r == 0:
                 ax.set_title(window_labels[w], fontsize=9)
             ax.grid(alpha=0.3)
+            if r == len(show) - 1 and not extra:
+                ax.set_xlabel("time in horizon [s]")
+        if not extra:
+            continue
         ax = axes[-1, w]
         ax.fill_between(t, 0, hidden[w], step="post", color="tab:gray", alpha=0.5)
         if hidden_limits is not None:

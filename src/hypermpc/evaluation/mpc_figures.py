@@ -9,7 +9,7 @@ import numpy as np
 
 from hypermpc.evaluation.figures import _save, plt
 
-__all__ = ["plot_closed_loop", "plot_closed_loop_parameters"]
+__all__ = ["plot_closed_loop", "plot_closed_loop_parameters", "plot_paths_3d"]
 
 
 def plot_closed_loop(path: Path, t: np.ndarray, trajectories: Mapping[str, Sequence[np.ndarray]],
@@ -62,7 +62,9 @@ def plot_closed_loop_parameters(path: Path, t: np.ndarray, theta: np.ndarray,
                                 theta_const: np.ndarray, names: Sequence[str],
                                 shade: np.ndarray | None = None, shade_label: str = "",
                                 states: np.ndarray | None = None, title: str = "",
-                                state_label: str = "") -> Path:
+                                state_label: str = "", rows: Sequence[int] | None = None,
+                                needed: np.ndarray | None = None,
+                                needed_label: str = "") -> Path:
     """The parameters a predictor gave the MPC during one closed-loop episode.
 
     Args:
@@ -73,19 +75,26 @@ def plot_closed_loop_parameters(path: Path, t: np.ndarray, theta: np.ndarray,
         shade: ``[T]`` 0/1 flag shaded where 0 (e.g. gears out of contact).
         states: optional ``[T, n]``; column 0 is plotted on top (e.g. the angle).
         state_label: its axis label.
+        rows: the parameters plotted (default all).
+        needed: optional ``[T, P]`` the θ the model would have needed (NaN where unknown),
+            drawn under the predicted one.
+        needed_label: its legend entry.
     """
+    rows = list(range(theta.shape[1])) if rows is None else list(rows)
     extra = states is not None
-    n = theta.shape[1] + extra
+    n = len(rows) + extra
     fig, axes = plt.subplots(n, 1, figsize=(8, 1.5 * n + 0.5), sharex=True, squeeze=False)
     axes = axes[:, 0]
     if extra:
         axes[0].plot(t, states[:, 0], color="black", lw=1.2)
         axes[0].set_ylabel(state_label)
-    for p, name in enumerate(names):
-        ax = axes[p + extra]
+    for row, p in enumerate(rows):
+        ax = axes[row + extra]
+        if needed is not None and np.isfinite(needed[:, p]).any():
+            ax.plot(t, needed[:, p], color="black", lw=0.9, alpha=0.6, label=needed_label)
         ax.plot(t, theta[:, p], lw=1.3, label="predicted")
         ax.axhline(float(theta_const[p]), color="gray", ls="--", lw=1, label="θ_const")
-        ax.set_ylabel(name)
+        ax.set_ylabel(names[p])
     if shade is not None:
         free = np.asarray(shade) < 0.5
         for ax in axes:
@@ -97,5 +106,43 @@ def plot_closed_loop_parameters(path: Path, t: np.ndarray, theta: np.ndarray,
     axes[-1].set_xlabel("t [s]")
     if title:
         axes[0].set_title(title, fontsize=9, loc="left")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_paths_3d(path: Path, reference: np.ndarray,
+                  paths: Mapping[str, tuple[np.ndarray, np.ndarray | None]],
+                  title: str = "") -> Path:
+    """Tracked paths in 3-D: the reference and, per controller, the vehicle's path (solid)
+    and optionally a carried body's (dotted, e.g. a suspended payload).
+
+    Args:
+        reference: ``[T, 3]`` reference positions, m.
+        paths: controller -> (``[T, 3]`` vehicle positions, ``[T, 3]`` payload or None).
+    """
+    fig = plt.figure(figsize=(8, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(*reference.T, color="black", ls="--", lw=1.2, label="reference")
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (name, (vehicle, payload)) in enumerate(paths.items()):
+        color = colors[k % len(colors)]
+        ax.plot(*vehicle.T, color=color, lw=1.3, label=name)
+        if payload is not None:
+            ax.plot(*payload.T, color=color, lw=0.9, ls=":", label=f"{name} payload")
+    points = np.concatenate([reference] + [np.concatenate([v] + ([] if p is None else [p]))
+                                           for v, p in paths.values()])
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points):  # equal scale on every axis: a 1 m rope looks 1 m long
+        low, high = points.min(axis=0), points.max(axis=0)
+        half = max(float((high - low).max()) / 2, 0.5)
+        for centre, set_lim in zip((low + high) / 2, (ax.set_xlim, ax.set_ylim, ax.set_zlim),
+                                   strict=True):
+            set_lim(centre - half, centre + half)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.legend(fontsize=8, loc="upper left")
+    if title:
+        ax.set_title(title, fontsize=9, loc="left")
     fig.tight_layout()
     return _save(fig, path)

@@ -80,8 +80,9 @@ def closed_loop_figures(fig_dir: Path, decl: ClosedLoop, task, results: dict) ->
     for k, episode in enumerate(first):
         detail = task.describe_initial(episode.x0)
         labels.append(f"episode {k}" + (f" ({detail})" if detail else ""))
-    paths = [plot_closed_loop(fig_dir / f"mpc_{decl.name}.png", t,
-                              {n: [e.states for e in episodes[n]] for n in names},
+    trajectories = {n: [_relative(task, e) if spec.relative_to_reference else e.states
+                        for e in episodes[n]] for n in names}
+    paths = [plot_closed_loop(fig_dir / f"mpc_{decl.name}.png", t, trajectories,
                               spec.channels, labels, target=spec.target,
                               target_period=spec.target_period)]
     if spec.parameters_of in results:
@@ -92,7 +93,18 @@ def closed_loop_figures(fig_dir: Path, decl: ClosedLoop, task, results: dict) ->
         paths.append(plot_closed_loop_parameters(
             fig_dir / f"mpc_{spec.parameters_of}_parameters.png", t[:-1], episode.theta,
             result["theta_const"], task.model.parameter_names, shade=shade,
-            shade_label=spec.shade_label, states=episode.states[:-1],
-            state_label=spec.channels[0][1],
+            shade_label=spec.shade_label,
+            states=(_relative(task, episode) if spec.relative_to_reference
+                    else episode.states)[:-1],
+            state_label=spec.channels[0][1], rows=spec.parameter_rows,
+            needed=None if spec.needed is None else spec.needed(episode, task.period),
+            needed_label=spec.needed_label,
             title=f"{spec.parameters_of}'s θ for the first MPC interval during episode {k}"))
     return paths
+
+
+def _relative(task, episode) -> np.ndarray:
+    """``episode.states`` minus the task's reference at each step (the first node's)."""
+    task.begin_episode(episode.x0)
+    reference = np.stack([task.reference(k)[0] for k in range(episode.states.shape[0])])
+    return episode.states - reference

@@ -185,7 +185,13 @@ class ClosedLoopFigure:
             period (e.g. 2π for an unwrapped angle).
         shade: hidden plant signal shaded where it is 0 in the θ figure (None: none).
         shade_label: its legend entry.
+        relative_to_reference: plot each channel minus the task's reference of the step
+            (tracking errors; for references that span far more than the errors).
         parameters_of: the controller whose θ is plotted.
+        parameter_rows: the θ rows plotted (None: all).
+        needed: ``(episode, period) -> [T, P]`` the θ the model would have needed at each
+            step (NaN where unknown), drawn over the predicted θ; None: not drawn.
+        needed_label: its legend entry.
         n_show: episodes shown.
     """
 
@@ -194,7 +200,11 @@ class ClosedLoopFigure:
     target_period: tuple[float | None, ...] | None = None
     shade: str | None = None
     shade_label: str = ""
+    relative_to_reference: bool = False
     parameters_of: str = "hyperpm"
+    parameter_rows: tuple[int, ...] | None = None
+    needed: Callable | None = None
+    needed_label: str = ""
     n_show: int = 3
 
 

@@ -12,8 +12,10 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from scipy.ndimage import uniform_filter1d
 
 from hypermpc.evaluation.figures import plot_parameter_trajectories
+from hypermpc.evaluation.mpc_figures import plot_paths_3d
 from hypermpc.experiment import (
     Check,
     ClosedLoop,
@@ -73,25 +75,45 @@ PAPER = Preset("paper", train=TrainConfig(epochs=2000), predictors=_predictors(_
 QUICK = Preset("quick", train=TrainConfig(epochs=12, steps_per_epoch=150, lr=5e-3,
                                           lr_schedule="cosine"),
                predictors=_predictors(_HYPERPM), n_episodes=300,
-               steps={"const_l": (6, 100)}, **_WINDOWS)
-"""1800 steps per network model, a cosine decay from 5e-3 (docs/drone.md)."""
+               steps={"const_l": (6, 100), "hd_l_res": (8, 150), "hyperpm_res": (8, 150)},
+               **_WINDOWS)
+"""1800 steps per network model (1200 for the two on the residual model, whose steps cost
+4–8 times more), a cosine decay from 5e-3 (docs/drone.md)."""
 TINY = Preset("tiny", history=5, horizon=20, stride_train=20, stride_val=40, stride_test=40,
               train=TrainConfig(epochs=2, steps_per_epoch=3, lr=2e-3),
               predictors=_predictors(_HYPERPM, batch=16), n_episodes=10)
 """For tests: a few episodes, a short horizon, a handful of steps."""
 
 
-def _needed_force(windows) -> np.ndarray:
-    """``[N, H, 3]`` the force the nominal model (vehicle + payload as one mass) needs:
-    the rope's pull on the vehicle plus ``m_p (v̇ + g e_z)`` (docs/drone.md)."""
+def _needed_force(velocity: np.ndarray, rope: np.ndarray, dt: float) -> np.ndarray:
+    """``[..., T, 3]`` the force the nominal model (vehicle + payload as one mass) needs:
+    the rope's pull on the vehicle plus ``m_p (v̇ + g e_z)`` (docs/drone.md), averaged over
+    90 ms (a rope snapping taut is an impulse: one sample of hundreds of newtons)."""
+    accel = np.gradient(velocity, dt, axis=-2)
+    force = rope + PAYLOAD_MASS * (accel + np.array([0.0, 0.0, GRAVITY]))
+    return uniform_filter1d(force, size=9, axis=-2, mode="nearest")
+
+
+def _window_force(windows, dt: float) -> np.ndarray:
     rope = np.stack([windows.extras[f"rope_f{c}"] for c in "xyz"], axis=-1)
-    accel = np.gradient(windows.states[..., 7:10], 0.01, axis=1)
-    return rope + PAYLOAD_MASS * (accel + np.array([0.0, 0.0, GRAVITY]))
+    return _needed_force(windows.states[..., 7:10], rope, dt)
+
+
+def _as_theta(force: np.ndarray, n_params: int) -> np.ndarray:
+    """``[..., 3]`` forces as ``[..., P]`` θ rows (NaN where no force)."""
+    out = np.full(force.shape[:-1] + (n_params,), np.nan)
+    out[..., [QUADROTOR.parameter_names.index(f) for f in ("fx", "fy", "fz")]] = force
+    return out
+
+
+_FORCES = tuple(QUADROTOR.parameter_names.index(f) for f in ("fx", "fy", "fz"))
+_NEEDED = "needed: rope + m_p(v̇ + g)"
 
 
 def _figures(ctx) -> list:
+    dt = ctx.dataset.schema.sample_time
     w = next(iter(ctx.evaluations.values()))["windows"]
-    needed = _needed_force(w)
+    needed = _window_force(w, dt)
     # windows where the payload swings most, one per episode (no model's error looked at)
     chosen = pick_windows(-needed[..., :2].std(axis=1).sum(axis=1), w.episode, 3)
     labels = [f"test window {i} (episode {w.episode[i]}, start {w.start[i]})" for i in chosen]
@@ -99,15 +121,43 @@ def _figures(ctx) -> list:
     for name in ("hyperpm", "hd_l"):
         if name in ctx.evaluations:
             r = ctx.evaluations[name]
-            t = np.arange(w.horizon) * ctx.dataset.schema.sample_time
+            t = np.arange(w.horizon) * dt
             theta = r["theta_half"][chosen][:, ::2] if r["theta_half"].shape[1] > 1 else \
                 np.repeat(r["theta_half"][chosen], w.horizon, axis=1)
             paths.append(plot_parameter_trajectories(
                 ctx.fig_dir / f"{name}_forces.png", t, theta, QUADROTOR.parameter_names,
-                needed[chosen][..., 2], "needed f_z [N]", np.asarray(r["predictor"].theta_const),
-                labels, show=[7, 8, 9], hidden_limits=None,
-                title=f"{name}'s forces over the horizon vs the force the model needs"))
+                None, "", np.asarray(r["predictor"].theta_const), labels, show=_FORCES,
+                needed=_as_theta(needed[chosen], QUADROTOR.n_params), needed_label=_NEEDED,
+                label=name, title=f"{name}'s forces over the horizon vs the force the "
+                "nominal model needs"))
+    tracked = ctx.closed_loop.get(TRACKING.name)
+    if tracked:
+        paths.append(_paths_figure(ctx, tracked))
     return paths
+
+
+def _paths_figure(ctx, tracked: dict):
+    """The first tracking episode in 3-D: reference, vehicle and payload per controller."""
+    task = TRACKING.task(TRACKING.settings_for(ctx.preset.name),
+                         ctx.dataset.subset(ctx.split["test"]))
+    shown = [n for n in ("const_l", "hyperpm", "oracle") if n in tracked] or list(tracked)[:3]
+    first = tracked[shown[0]]["episodes"][0]
+    task.begin_episode(first.x0)
+    reference = np.stack([task.reference(k)[0, :3] for k in range(first.states.shape[0])])
+    paths = {}
+    for name in shown:
+        e = tracked[name]["episodes"][0]
+        payload = np.stack([e.hidden[f"payload_{c}"] for c in "xyz"], axis=-1)
+        paths[name] = (e.states[:, :3], payload)
+    return plot_paths_3d(ctx.fig_dir / "mpc_tracking_3d.png", reference, paths,
+                         title=f"Tracking, {task.describe_initial(first.x0)}: vehicle (solid) "
+                         "and payload (dotted)")
+
+
+def _closed_loop_needed(episode, period: float) -> np.ndarray:
+    rope = np.stack([episode.hidden[f"rope_f{c}"] for c in "xyz"], axis=-1)
+    force = _needed_force(episode.states[:, 7:10], rope, period)[:-1]
+    return _as_theta(force, QUADROTOR.n_params)
 
 
 def _by_base(ctx) -> dict | None:
@@ -167,8 +217,11 @@ TRACKING = ClosedLoop(
     checks=(Check("hyperpm", "<=", 0.95, "const_l", metric="cost_mean", paper=0.91),
             Check("hyperpm", "<", 1.0, "oracle", metric="cost_mean"),
             Check("hyperpm", "<=", 0.05, metric="solver_failure_rate", paper=0.0)),
-    figure=ClosedLoopFigure(channels=((0, "x [m]"), (1, "y [m]"), (2, "z [m]")),
-                            parameters_of="hyperpm"))
+    figure=ClosedLoopFigure(channels=((0, "x − x_ref [m]"), (1, "y − y_ref [m]"),
+                                      (2, "z − z_ref [m]")),
+                            relative_to_reference=True, parameters_of="hyperpm",
+                            parameter_rows=_FORCES, needed=_closed_loop_needed,
+                            needed_label=_NEEDED))
 
 DRONE_SYSTEM = System(
     name="drone", title="Quadrotor with a rope-suspended payload — prediction and tracking",
