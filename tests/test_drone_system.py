@@ -83,3 +83,22 @@ def test_tracking_follows_the_recorded_positions_and_scores_them(tmp_path):
     score = task.score(off, np.full((100, 4), task.initial_control()[0]))
     assert not score.success and score.metrics["position_rmse"] == pytest.approx(1.0)
     assert score.cost == pytest.approx(100.0 * 50)  # q_eval y = 100 over the 50 scored steps
+
+
+def test_extra_variants_train_by_name_but_not_in_reproduce():
+    from dataclasses import replace
+
+    from hypermpc.experiment.system import Preset
+
+    system = get_system("drone")
+    quick = system.preset("quick")
+    assert "hyperpm_free_end" not in quick.names  # reproduce trains the table's models
+    assert "hyperpm_free_end" in system.predictor_names  # … the CLI accepts the variant
+    spec = quick.spec("hyperpm_free_end")
+    assert spec.architecture.last_point_on_const is False
+    assert quick.spec("hyperpm").architecture.last_point_on_const is True
+    with pytest.raises(ValueError, match="duplicate predictor names"):
+        replace(quick, extras=quick.extras + (quick.spec("hyperpm"),))
+    with pytest.raises(ValueError, match="must come before"):
+        Preset("p", 1, 2, 1, 1, 1, quick.train, predictors=quick.predictors[:1],
+               extras=(replace(spec, init_from="hd_l"),))

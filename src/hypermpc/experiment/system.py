@@ -44,6 +44,8 @@ class Preset:
         steps: per-predictor ``(epochs, steps_per_epoch)`` overriding ``train``.
         n_episodes: episodes to generate (simulated systems).
         split_seed: seed of the 70/20/10 split by episode.
+        extras: variants trained by name (``hypermpc train --model NAME``) but not by
+            ``reproduce`` (e.g. an ablation measured once; ``docs/`` says with what).
     """
 
     name: str
@@ -57,25 +59,33 @@ class Preset:
     steps: Mapping[str, tuple[int, int | None]] = field(default_factory=dict)
     n_episodes: int = 360
     split_seed: int = 42
+    extras: tuple[PredictorSpec, ...] = ()
 
     def __post_init__(self) -> None:
-        names = [s.name for s in self.predictors]
+        specs = self.predictors + self.extras
+        names = [s.name for s in specs]
         if len(set(names)) != len(names):
             raise ValueError(f"preset {self.name!r}: duplicate predictor names {names}")
-        for i, s in enumerate(self.predictors):
+        for i, s in enumerate(specs):
             if s.init_from is not None and s.init_from not in names[:i]:
                 raise ValueError(f"preset {self.name!r}: {s.name!r} starts from "
                                  f"{s.init_from!r}, which must come before it")
 
     @property
     def names(self) -> tuple[str, ...]:
+        """The predictors ``reproduce`` trains."""
         return tuple(s.name for s in self.predictors)
 
+    @property
+    def all_names(self) -> tuple[str, ...]:
+        """Those and the extras (every name ``train`` accepts)."""
+        return self.names + tuple(s.name for s in self.extras)
+
     def spec(self, name: str) -> PredictorSpec:
-        for s in self.predictors:
+        for s in self.predictors + self.extras:
             if s.name == name:
                 return s
-        return _choose("predictor", name, self.names, f"preset {self.name!r}")
+        return _choose("predictor", name, self.all_names, f"preset {self.name!r}")
 
     def stride(self, split: str) -> int:
         return {"train": self.stride_train, "val": self.stride_val,
@@ -379,5 +389,5 @@ class System:
         names = dict.fromkeys(n for n in self.table if any(n in p.names for p in
                                                            self.presets.values()))
         for p in self.presets.values():
-            names.update(dict.fromkeys(p.names))
+            names.update(dict.fromkeys(p.all_names))
         return tuple(names)

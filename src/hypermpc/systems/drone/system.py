@@ -70,13 +70,17 @@ def _predictors(hyperpm: HyperPMConfig, batch: int | None = None) -> tuple[Predi
 
 
 _WINDOWS = dict(history=25, horizon=100, stride_train=5, stride_val=10, stride_test=5)
+_EXTRAS = (PredictorSpec("hyperpm_free_end", "long", 128, n_reg=0.05,
+                         architecture=replace(_HYPERPM, last_point_on_const=False)),)
+"""HyperPM whose last control point is free (not forced to θ_const): trained by name, the
+measurement that chose the default is in docs/drone.md."""
 PAPER = Preset("paper", train=TrainConfig(epochs=2000), predictors=_predictors(_HYPERPM),
-               n_episodes=300, **_WINDOWS)
+               n_episodes=300, extras=_EXTRAS, **_WINDOWS)
 QUICK = Preset("quick", train=TrainConfig(epochs=12, steps_per_epoch=150, lr=5e-3,
                                           lr_schedule="cosine"),
                predictors=_predictors(_HYPERPM), n_episodes=300,
                steps={"const_l": (6, 100), "hd_l_res": (8, 150), "hyperpm_res": (8, 150)},
-               **_WINDOWS)
+               extras=_EXTRAS, **_WINDOWS)
 """1800 steps per network model (1200 for the two on the residual model, whose steps cost
 4–8 times more), a cosine decay from 5e-3 (docs/drone.md)."""
 TINY = Preset("tiny", history=5, horizon=20, stride_train=20, stride_val=40, stride_test=40,
