@@ -77,6 +77,7 @@ def plot_parameter_trajectories(path: Path, t: np.ndarray, theta: np.ndarray,
                                 "simulator's hidden backlash state",
                                 hidden_limits: tuple[float, float] | None = (-0.05, 1.05),
                                 needed: np.ndarray | None = None, needed_label: str = "",
+                                needed_quantile: float | None = None,
                                 label: str = "HyperPM") -> Path:
     """HyperPM's predicted parameter trajectories next to a hidden simulator signal.
 
@@ -95,6 +96,9 @@ def plot_parameter_trajectories(path: Path, t: np.ndarray, theta: np.ndarray,
             not known), drawn over each parameter's row; with it ``hidden`` may be None
             (no hidden row).
         needed_label: its legend entry.
+        needed_quantile: limit each row's y-axis to the ``q … 1 − q`` quantiles of the needed
+            values (and the whole predicted trajectory), so that an impulse (a rope snapping
+            taut) does not flatten the rest; the title says so. None: automatic limits.
         label: the predictor's legend entry.
     """
     show = list(range(theta.shape[2])) if show is None else list(show)
@@ -110,6 +114,12 @@ def plot_parameter_trajectories(path: Path, t: np.ndarray, theta: np.ndarray,
                         label=needed_label)
             ax.plot(t, theta[w, :, p], color="tab:red", lw=1.6, label=label)
             ax.axhline(theta_const[p], color="tab:blue", ls="--", lw=1, label="θ_const")
+            if needed_quantile is not None and np.isfinite(needed[w, :, p]).any():
+                lo, hi = np.nanquantile(needed[w, :, p], [needed_quantile, 1 - needed_quantile])
+                lo, hi = (min(lo, theta[w, :, p].min(), theta_const[p]),
+                          max(hi, theta[w, :, p].max(), theta_const[p]))
+                pad = 0.15 * (hi - lo) + 1e-9
+                ax.set_ylim(lo - pad, hi + pad)
             if w == 0:
                 ax.set_ylabel(parameter_names[p])
             if r == 0:
@@ -127,6 +137,9 @@ def plot_parameter_trajectories(path: Path, t: np.ndarray, theta: np.ndarray,
         if w == 0:
             ax.set_ylabel(hidden_label)
     axes[0, -1].legend(fontsize=7)
+    if needed_quantile is not None:
+        title += (f"\n(y-axes: {100 * needed_quantile:g}–{100 - 100 * needed_quantile:g} % of "
+                  "the needed values; taller impulses run off the axes)")
     fig.suptitle(title)
     return _save(fig, path)
 

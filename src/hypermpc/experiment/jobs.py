@@ -1,6 +1,7 @@
 """The engine's one job pool: independent jobs (training one predictor, one controller's
-episodes, generating a dataset) run in worker processes as soon as their dependencies are
-done, the longest chain first.
+episodes, generating a dataset) run as soon as their dependencies are done, the longest
+chain first — in worker processes on this machine or as Ray tasks on a cluster
+(:mod:`hypermpc.experiment.executors`).
 
 A job is a top-level function and picklable arguments (system *references*, paths,
 names), so any worker process can run it. A job that raises is reported by name; the jobs
@@ -10,13 +11,14 @@ that depend on it are skipped and every other job still runs.
 from __future__ import annotations
 
 import concurrent.futures
-import multiprocessing
 import os
 import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
+
+from hypermpc.experiment.executors import Executor, ProcessExecutor
 
 __all__ = ["Job", "JobOutcome", "JobPool", "default_workers"]
 
@@ -36,6 +38,7 @@ class Job:
         args: its picklable arguments.
         after: names of the jobs that must finish first.
         cost: an estimate of its run time (any unit, the same for every job), for ordering.
+        resources: what it asks of a cluster executor (``cpus``, ``gpus``; default one CPU).
     """
 
     name: str
@@ -43,6 +46,7 @@ class Job:
     args: tuple = ()
     after: tuple[str, ...] = ()
     cost: float = 1.0
+    resources: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -60,24 +64,36 @@ class JobOutcome:
         return self.error is None
 
 
-def _timed(fn, args) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    return fn(*args), time.perf_counter() - t0
+def error_text(exc: BaseException) -> str:
+    """``Type: message`` of what a job raised (the original error of a Ray task's)."""
+    cause = getattr(exc, "cause", None)
+    if isinstance(cause, BaseException):
+        exc = cause
+    return f"{type(exc).__name__}: {exc}"
 
 
 @dataclass
 class JobPool:
-    """Runs jobs in ``workers`` processes (``1``: in this process, in dependency order).
+    """Runs jobs on ``executor`` (default: ``workers`` processes of this machine; ``workers
+    = 1`` without an executor: in this process, in dependency order).
 
-    The worker processes are started once, on first use, and kept until :meth:`close`, so
-    every phase of an experiment shares one pool.
+    The executor's workers are started once, on first use, and kept until :meth:`close`, so
+    every phase of an experiment shares one pool. A pool given an executor closes it too.
     """
 
     workers: int = field(default_factory=default_workers)
     log: Callable[[str], None] = print
+    executor: Executor | None = None
 
     def __post_init__(self) -> None:
-        self._executor: concurrent.futures.ProcessPoolExecutor | None = None
+        if self.executor is None and self.workers > 1:
+            self.executor = ProcessExecutor(self.workers)
+        if self.executor is not None:
+            self.workers = self.executor.slots
+
+    def describe(self) -> str:
+        """Where the jobs run, for the log."""
+        return "this process" if self.executor is None else self.executor.describe()
 
     def __enter__(self) -> JobPool:
         return self
@@ -86,9 +102,8 @@ class JobPool:
         self.close()
 
     def close(self) -> None:
-        if self._executor is not None:
-            self._executor.shutdown()
-            self._executor = None
+        if self.executor is not None:
+            self.executor.close()
 
     def run(self, jobs: list[Job], on_done: Callable[[JobOutcome], None] | None = None
             ) -> dict[str, JobOutcome]:
@@ -123,7 +138,7 @@ class JobPool:
             ready = sorted((n for n in pending
                             if all(d in outcomes for d in by_name[n].after)),
                            key=lambda n: -priority[n])
-            if self.workers <= 1:
+            if self.executor is None:
                 if not ready:
                     break
                 job = by_name[ready[0]]
@@ -133,7 +148,8 @@ class JobPool:
             for name in ready[: max(0, self.workers - len(running))]:
                 pending.discard(name)
                 job = by_name[name]
-                running[self._pool().submit(_timed, job.fn, job.args)] = name
+                running[self.executor.submit(job.fn, job.args, name=job.name,
+                                             resources=job.resources)] = name
             if not running:
                 break
             done, _ = concurrent.futures.wait(running,
@@ -144,7 +160,7 @@ class JobPool:
                     result, seconds = future.result()
                     finish(JobOutcome(name, result, seconds=seconds))
                 except Exception as exc:  # noqa: BLE001 - reported by name, others go on
-                    finish(JobOutcome(name, error=f"{type(exc).__name__}: {exc}"))
+                    finish(JobOutcome(name, error=error_text(exc)))
         return {j.name: outcomes[j.name] for j in jobs if j.name in outcomes}
 
     def _run_here(self, job: Job) -> JobOutcome:
@@ -154,16 +170,9 @@ class JobPool:
         except Exception as exc:  # noqa: BLE001 - reported by name, others go on
             if os.environ.get("HYPERMPC_DEBUG"):
                 traceback.print_exc()
-            return JobOutcome(job.name, error=f"{type(exc).__name__}: {exc}",
+            return JobOutcome(job.name, error=error_text(exc),
                               seconds=time.perf_counter() - t0)
         return JobOutcome(job.name, result, seconds=time.perf_counter() - t0)
-
-    def _pool(self) -> concurrent.futures.ProcessPoolExecutor:
-        if self._executor is None:
-            # spawn: a fresh interpreter per worker (JAX and XLA threads do not survive fork)
-            self._executor = concurrent.futures.ProcessPoolExecutor(
-                self.workers, mp_context=multiprocessing.get_context("spawn"))
-        return self._executor
 
 
 def _critical_path(jobs: list[Job]) -> dict[str, float]:

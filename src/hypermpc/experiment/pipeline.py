@@ -21,7 +21,7 @@ from hypermpc.data import DataError, Dataset, Windows, load_dataset, make_window
 from hypermpc.data.fingerprint import episodes_digest, fingerprint
 from hypermpc.evaluation.metrics import prediction_metrics
 from hypermpc.experiment.registry import system_of
-from hypermpc.experiment.system import Preset, System
+from hypermpc.experiment.system import Preset, System, with_override
 from hypermpc.predictors import HistoryNormaliser, build_predictor
 from hypermpc.predictors.specs import float_dtype
 from hypermpc.training.checkpoint import (
@@ -168,8 +168,8 @@ def _clear(run_dir: Path) -> str:
 def train_run(system: System, predictor_name: str, data_path: str | Path,
               run_dir: str | Path, *, preset_name: str = "quick", epochs: int | None = None,
               seed: int = 0, init_run: str | Path | None = None, resume: bool = False,
-              overwrite: bool = False, reuse: bool = False, progress=None, on_epoch=None
-              ) -> TrainOutcome:
+              overwrite: bool = False, reuse: bool = False, progress=None, on_epoch=None,
+              override: dict | None = None) -> TrainOutcome:
     """Train one predictor on a dataset into ``run_dir`` (holding its lock meanwhile).
 
     Args:
@@ -186,6 +186,10 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
         reuse: keep a completed run with the same configuration and data; train otherwise
             (replacing what is there).
         progress, on_epoch: see :func:`hypermpc.training.trainer.fit`.
+        override: ``{field: value}`` settings of the predictor or its optimisation that
+            differ from the preset's (a sweep's value; see
+            :func:`hypermpc.experiment.system.with_override`); recorded in the run's
+            configuration.
 
     Raises:
         DataError: the data cannot be loaded.
@@ -196,6 +200,9 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
     run_dir = Path(run_dir)
     preset = system.preset(preset_name)
     spec = preset.spec(predictor_name)
+    train_config = preset.train_config(predictor_name, epochs=epochs, seed=seed)
+    for name, value in (override or {}).items():
+        spec, train_config = with_override(spec, train_config, name, value)
     dataset, split = load_system_data(system, data_path, preset)
     train = split_windows(dataset, split["train"], preset, "train")
     val = split_windows(dataset, split["val"], preset, "val")
@@ -208,7 +215,7 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
         horizon=preset.horizon, stride_test=preset.stride_test,
         sample_time=dataset.schema.sample_time,
         theta_init=tuple((model.nominal if theta_init is None else theta_init).tolist()),
-        train=preset.train_config(predictor_name, epochs=epochs, seed=seed),
+        train=train_config,
         state_weights=tuple(system.state_weights), schema=dataset.schema,
         split={k: tuple(v) for k, v in split.items()},
         data={**fingerprint(dataset, split), "path": str(Path(data_path).resolve())},

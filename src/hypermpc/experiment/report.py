@@ -9,7 +9,7 @@ from hypermpc.evaluation.report import prediction_table
 from hypermpc.experiment.checks import render_checks
 from hypermpc.experiment.system import ClosedLoop, System
 
-__all__ = ["render_report", "fmt"]
+__all__ = ["render_report", "render_seeds_report", "fmt"]
 
 
 def fmt(value, spec: str = ".4g") -> str:
@@ -131,7 +131,7 @@ def _timing(payload: dict) -> list[str]:
         "## Timing", "",
         f"Total {t['total_s']:.0f} s ({t['total_s'] / 60:.1f} min): data "
         f"{t['data_s']:.0f} s, training and closed loops {t['pool_s']:.0f} s in "
-        f"{t['workers']} processes, evaluation {t['evaluation_s']:.0f} s, figures and report "
+        f"{t['executor']}, evaluation {t['evaluation_s']:.0f} s, figures and report "
         f"{t['report_s']:.0f} s. Per job (wall time in its process): {jobs}.", "",
         f"CPU time of all processes {t['cpu_s']:.0f} s on {t['cpu_count']} cores; load "
         "average at the end (1, 5, 15 min): "
@@ -180,4 +180,65 @@ def render_report(system: System, payload: dict, out: Path) -> str:
         lines += ["## Training notes", "", *[f"- {n}" for n in notes], ""]
     lines += ["## Figures", "", *[f"![{Path(p).stem}]({p})" for p in payload["figures"]], ""]
     lines += _timing(payload) + _environment(payload) + ["Raw numbers: `results.json`.", ""]
+    return "\n".join(lines)
+
+
+def _across(row: dict, spec: str = ".4g", scale: float = 1.0) -> list[str]:
+    """``mean ± std (n)`` and the per-seed values of one ``seeds_payload`` statistic."""
+    def one(v):
+        return "—" if v is None else format(scale * v, spec)
+    mean = ("—" if row["mean"] is None else
+            f"{one(row['mean'])} ± {one(row['std'])}" + (f" ({row['n']})" if row["n"] < len(
+                row["per_seed"]) else ""))
+    return [mean, *(one(v) for v in row["per_seed"].values())]
+
+
+def render_seeds_report(system: System, summary: dict) -> str:
+    """``report.md`` of a ``--seeds`` run: mean ± std across seeds beside each seed's value
+    (each seed's full report is in its own folder)."""
+    seeds = summary["seeds"]
+    cols = [f"seed {s}" for s in seeds]
+    lines = [f"# {system.title} ({summary['preset']} preset), seeds "
+             f"{', '.join(map(str, seeds))}", "",
+             f"Every predictor trained and every controller run once per seed on the same data "
+             f"(generated or split with seed {summary['data_seed']}); each seed's own report, "
+             "results and figures are in its folder (" + ", ".join(
+                 f"`{f}/`" for f in summary["folders"].values()) + "). Mean ± std across "
+             "seeds (population std; a count in brackets where a seed lacks the value).", "",
+             "## Prediction error (test split)", "",
+             "| model | mean ± std | " + " | ".join(cols) + " | paper |",
+             "|" + "---|" * (len(seeds) + 3)]
+    for name, row in summary["prediction"].items():
+        paper = system.paper.get(name, {}).get("error")
+        lines.append(f"| `{name}` | " + " | ".join(_across(row["error_mean"]))
+                     + f" | {fmt(paper)} |")
+    lines.append("")
+    for task in system.tasks:
+        key = system.results_key(task.name)
+        if not summary.get(key):
+            continue
+        lines += [f"## {task.title}", "",
+                  "| controller | cost: mean ± std | " + " | ".join(cols)
+                  + " | success [%]: mean ± std | " + " | ".join(cols) + " |",
+                  "|" + "---|" * (2 * len(seeds) + 3)]
+        for name, row in summary[key].items():
+            lines.append(f"| `{name}` | " + " | ".join(_across(row["cost_mean"], ".2f"))
+                         + " | " + " | ".join(_across(row["success_rate"], ".0f", 100.0))
+                         + " |")
+        lines.append("")
+    if summary["checks"]:
+        lines += ["## Checks of the paper's claims, per seed", "",
+                  "| check | " + " | ".join(cols) + " |", "|" + "---|" * (len(seeds) + 1)]
+        for c in summary["checks"]:
+            lines.append(f"| {c['label']} | " + " | ".join(
+                {True: "met", False: "**not met**", None: "—"}[m] for m in c["met"].values())
+                + " |")
+        lines.append("")
+    if summary.get("failed_jobs"):
+        lines += ["## Failed jobs", "", *[f"- `{n}`: {e}" for n, e in
+                                          summary["failed_jobs"].items()], ""]
+    t = summary["timing"]
+    lines += ["## Timing", "", f"Total {t['total_s']:.0f} s: data {t['data_s']:.0f} s, every "
+              f"seed's training and closed loops {t['pool_s']:.0f} s on {t['executor']}.", ""]
+    lines += _environment(summary) + ["Raw numbers: `results.json`.", ""]
     return "\n".join(lines)

@@ -17,6 +17,8 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
 from hypermpc._env import environment
 from hypermpc._io import LOCK_FILE, FolderLock, atomic_write_json, atomic_write_text
 from hypermpc.data import DataError, Dataset
@@ -25,6 +27,7 @@ from hypermpc.evaluation.figures import plot_learning_curves
 from hypermpc.evaluation.metrics import paired_win_rate
 from hypermpc.evaluation.report import prediction_section
 from hypermpc.experiment.checks import evaluate_checks
+from hypermpc.experiment.executors import Executor
 from hypermpc.experiment.figures import closed_loop_figures
 from hypermpc.experiment.jobs import Job, JobPool, default_workers
 from hypermpc.experiment.pipeline import (
@@ -34,14 +37,14 @@ from hypermpc.experiment.pipeline import (
     train_run,
 )
 from hypermpc.experiment.registry import get_system
-from hypermpc.experiment.report import render_report
+from hypermpc.experiment.report import render_report, render_seeds_report
 from hypermpc.experiment.system import Preset, System
 from hypermpc.mpc.closed_loop import episode_record, run_controller
 from hypermpc.training.checkpoint import RunHistory
 from hypermpc.training.trainer import TrainingDiverged
 
-__all__ = ["reproduce", "Context", "resolve_data", "make_task", "train_job", "control_job",
-           "generate_job"]
+__all__ = ["reproduce", "seeds_payload", "Context", "resolve_data", "make_task", "train_job",
+           "control_job", "generate_job"]
 
 
 @dataclass
@@ -87,7 +90,7 @@ class Context:
 
 def train_job(system_ref: str, name: str, spec_name: str, data_path: str, run_dir: str,
                preset_name: str, seed: int, init_run: str | None, reuse: bool,
-               verbose: bool) -> dict:
+               verbose: bool, override: dict | None = None) -> dict:
     system = get_system(system_ref)
     spec = system.preset(preset_name).spec(spec_name)
 
@@ -100,7 +103,7 @@ def train_job(system_ref: str, name: str, spec_name: str, data_path: str, run_di
     try:
         outcome = train_run(system, spec_name, data_path, run_dir, preset_name=preset_name,
                             seed=seed, init_run=init_run, reuse=reuse, overwrite=True,
-                            on_epoch=on_epoch if verbose else None)
+                            on_epoch=on_epoch if verbose else None, override=override)
         status = "completed (reused)" if outcome.reused else outcome.status
         best, epoch = outcome.best_val_error, outcome.best_epoch
     except TrainingDiverged as exc:
@@ -229,7 +232,8 @@ def _check_out(out: Path, reuse: bool, overwrite: bool) -> None:
 
 
 def reproduce(system: System, preset_name: str, out: str | Path, *, data_path=None,
-              seed: int = 0, workers: int | None = None, reuse_runs: bool = False,
+              seed: int = 0, seeds: list[int] | None = None, workers: int | None = None,
+              executor: Executor | None = None, reuse_runs: bool = False,
               overwrite: bool = False, log=print, verbose: bool = True) -> dict:
     """Run the system's whole experiment and write ``results.json``, ``report.md``, figures.
 
@@ -239,15 +243,20 @@ def reproduce(system: System, preset_name: str, out: str | Path, *, data_path=No
         out: output folder (``data/``, ``runs/<name>/``, ``figures/``, the two files).
         data_path: the data (default: generated into ``out/data`` for a simulated system,
             else the system's default data).
-        seed: seed of data generation and training.
-        workers: processes of the job pool (default :func:`default_workers`).
+        seed: seed of data generation and (without ``seeds``) of training.
+        seeds: training seeds: every predictor and closed loop once per seed, each seed's
+            experiment in ``out/seed_<s>/`` (all on the data of ``seed``), and in ``out`` the
+            mean ± std across seeds beside the per-seed numbers (:func:`seeds_payload`).
+        workers: processes of the job pool (default :func:`default_workers`); ignored when
+            ``executor`` is given.
+        executor: where the jobs run (default: this machine's processes); closed here.
         reuse_runs: keep completed runs with the same configuration and data.
         overwrite: train everything again in a folder that holds an experiment.
         log: one-line status printer.
         verbose: print a line per epoch and finished job.
 
     Returns:
-        The ``results.json`` payload.
+        The ``results.json`` payload (of ``out``: the seeds' summary when ``seeds`` is given).
 
     Raises:
         DataError: the data cannot be found or loaded.
@@ -256,28 +265,103 @@ def reproduce(system: System, preset_name: str, out: str | Path, *, data_path=No
     t_start = time.perf_counter()
     out = Path(out)
     preset = system.preset(preset_name)
-    workers = default_workers() if workers is None else workers
+    if seeds is not None and len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds {','.join(map(str, seeds))}: a seed appears twice")
+    folders = ({seed: out} if seeds is None else {s: out / f"seed_{s}" for s in seeds})
     with FolderLock(out, "experiment folder"):
-        _check_out(out, reuse_runs, overwrite)
+        for folder in {out, *folders.values()}:
+            _check_out(folder, reuse_runs, overwrite)
         data_path = resolve_data(system, preset, out, data_path, seed, log, overwrite)
         dataset, split = load_system_data(system, data_path, preset)
         t_data = time.perf_counter()
-        log(f"{system.name}: {len(preset.predictors)} predictors"
-            + "".join(f", task {t.name} with {len(t.controllers)} controllers"
-                      for t in system.tasks) + f", {workers} processes")
-        with JobPool(workers, log) as pool:
-            outcomes = pool.run(_jobs(system, preset, out, data_path, seed, reuse_runs,
-                                      overwrite, verbose), on_done=_reporter(log))
+        jobs = []
+        for s, folder in folders.items():
+            prefix = "" if seeds is None else f"seed_{s}/"
+            jobs += _prefixed(_jobs(system, preset, folder, data_path, s, reuse_runs,
+                                    overwrite, verbose), prefix)
+        with JobPool(default_workers() if workers is None else workers, log,
+                     executor) as pool:
+            log(f"{system.name}: {len(preset.predictors)} predictors"
+                + "".join(f", task {t.name} with {len(t.controllers)} controllers"
+                          for t in system.tasks)
+                + ("" if seeds is None else f", seeds {', '.join(map(str, seeds))}")
+                + f"; jobs on {pool.describe()}")
+            outcomes = pool.run(jobs, on_done=_reporter(log))
+            where = pool.describe()
         t_pool = time.perf_counter()
-        payload = _assemble(system, preset, out, data_path, dataset, split, seed, outcomes,
-                            log)
-        payload["timing"] = _timing(outcomes, workers, t_start, t_data, t_pool,
-                                    payload.pop("_evaluation_s"))
-        payload["environment"] = environment()
-        atomic_write_text(out / "report.md", render_report(system, payload, out))
-        atomic_write_json(out / "results.json", payload)
-    log(f"wrote {out / 'results.json'} and {out / 'report.md'}")
-    return payload
+        payloads = {}
+        for s, folder in folders.items():
+            prefix = "" if seeds is None else f"seed_{s}/"
+            mine = {n[len(prefix):]: o for n, o in outcomes.items() if n.startswith(prefix)}
+            payload = _assemble(system, preset, folder, data_path, dataset, split, s, mine,
+                                log)
+            payload["timing"] = _timing(mine, where, t_start, t_data, t_pool,
+                                        payload.pop("_evaluation_s"))
+            payload["environment"] = environment()
+            atomic_write_text(folder / "report.md", render_report(system, payload, folder))
+            atomic_write_json(folder / "results.json", payload)
+            payloads[s] = payload
+        if seeds is None:
+            log(f"wrote {out / 'results.json'} and {out / 'report.md'}")
+            return payloads[seed]
+        summary = seeds_payload(system, preset, payloads, seed)
+        summary["timing"] = {"total_s": time.perf_counter() - t_start,
+                             "data_s": t_data - t_start, "pool_s": t_pool - t_data,
+                             "executor": where}
+        summary["environment"] = environment()
+        atomic_write_text(out / "report.md", render_seeds_report(system, summary))
+        atomic_write_json(out / "results.json", summary)
+    log(f"wrote {out / 'results.json'} and {out / 'report.md'} (and one folder per seed)")
+    return summary
+
+
+def _prefixed(jobs: list[Job], prefix: str) -> list[Job]:
+    """``jobs`` named ``prefix + name`` (one seed's jobs beside another's in one pool)."""
+    if not prefix:
+        return jobs
+    return [replace(j, name=prefix + j.name, after=tuple(prefix + a for a in j.after))
+            for j in jobs]
+
+
+def seeds_payload(system: System, preset: Preset, payloads: dict[int, dict],
+                  data_seed: int) -> dict:
+    """Mean and standard deviation across seeds of every predictor's test error and every
+    controller's summary, with the per-seed values (``results.json`` of a ``--seeds`` run).
+
+    A number a seed lacks (its job failed) is left out of that row's statistics; ``n`` says
+    how many seeds a row has.
+    """
+    seeds = list(payloads)
+
+    def stats(values: list) -> dict:
+        have = [float(v) for v in values if v is not None]
+        return {"mean": float(np.mean(have)) if have else None,
+                "std": float(np.std(have)) if have else None, "n": len(have),
+                "per_seed": dict(zip(map(str, seeds), values, strict=True))}
+
+    def section(key: str, fields: tuple[str, ...]) -> dict:
+        names = list(dict.fromkeys(n for p in payloads.values() for n in p.get(key, {})))
+        return {n: {f: stats([payloads[s].get(key, {}).get(n, {}).get(f) for s in seeds])
+                    for f in fields} for n in names}
+
+    out = {"system": system.name, "preset": preset.name, "seeds": seeds,
+           "data_seed": data_seed, "folders": {str(s): f"seed_{s}" for s in seeds},
+           "prediction": section("prediction", ("error_mean", "error_median",
+                                                "improvement_pct"))}
+    for task in system.tasks:
+        key = system.results_key(task.name)
+        out[key] = section(key, ("cost_mean", "success_rate", "solver_failure_rate",
+                                 "solve_ms_p95"))
+    labels = list(dict.fromkeys(c["label"] for p in payloads.values() for c in p["checks"]))
+    out["checks"] = [{"label": label,
+                      "met": {str(s): next((c["met"] for c in p["checks"]
+                                            if c["label"] == label), None)
+                              for s, p in payloads.items()}} for label in labels]
+    failed = {f"seed_{s}/{n}": e for s, p in payloads.items()
+              for n, e in p.get("failed_jobs", {}).items()}
+    if failed:
+        out["failed_jobs"] = failed
+    return out
 
 
 def _reporter(log):
@@ -402,13 +486,13 @@ def _settings(preset: Preset, data_path, dataset: Dataset, split: dict, seed: in
             "n_windows_test": 0 if windows is None else len(windows)}
 
 
-def _timing(outcomes: dict, workers: int, t_start: float, t_data: float, t_pool: float,
+def _timing(outcomes: dict, where: str, t_start: float, t_data: float, t_pool: float,
             evaluation_s: float) -> dict:
     usage = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
     now = time.perf_counter()
     return {"total_s": now - t_start, "data_s": t_data - t_start, "pool_s": t_pool - t_data,
             "evaluation_s": evaluation_s, "report_s": now - t_pool - evaluation_s,
-            "workers": workers,
+            "executor": where,
             "jobs_s": {n: o.seconds for n, o in outcomes.items() if o.ok},
             "cpu_s": sum(u.ru_utime + u.ru_stime for u in usage),
             "cpu_count": os.cpu_count(), "load_average_1_5_15": list(os.getloadavg())}

@@ -7,6 +7,7 @@ report the same way for every system.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -17,7 +18,8 @@ from hypermpc.models import DynamicsModel
 from hypermpc.predictors import PREDICTOR_NAMES, PredictorSpec
 from hypermpc.training.config import TrainConfig
 
-__all__ = ["Preset", "Option", "DataSource", "Oracle", "ClosedLoopFigure", "ClosedLoop",
+__all__ = ["with_override", "sweep_fields", "TRAIN_FIELDS", "Preset", "Option", "DataSource",
+           "Oracle", "ClosedLoopFigure", "ClosedLoop",
            "Section", "Study", "System", "ChoiceError"]
 
 
@@ -103,6 +105,40 @@ class Preset:
         if seed is not None:
             config = replace(config, seed=seed)
         return config
+
+
+TRAIN_FIELDS = ("lr", "weight_decay", "clip", "epochs")
+"""Optimisation settings a run may override (:func:`with_override`)."""
+
+
+def sweep_fields(spec: PredictorSpec) -> dict[str, Any]:
+    """Every setting of ``spec`` a sweep can vary, with its current value."""
+    fields = {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)
+              if isinstance(getattr(spec, f.name), int | float) and f.name != "name"}
+    if dataclasses.is_dataclass(spec.architecture):
+        fields.update({f.name: getattr(spec.architecture, f.name)
+                       for f in dataclasses.fields(spec.architecture)
+                       if isinstance(getattr(spec.architecture, f.name), int | float)})
+    return fields
+
+
+def with_override(spec: PredictorSpec, train: TrainConfig, field: str, value: Any
+                  ) -> tuple[PredictorSpec, TrainConfig]:
+    """``spec`` and ``train`` with ``field`` set to ``value``.
+
+    Raises:
+        ValueError: ``field`` is not a setting of this predictor (the message lists them).
+    """
+    if field in TRAIN_FIELDS:
+        return spec, dataclasses.replace(train, **{field: value})
+    own = {f.name for f in dataclasses.fields(spec)}
+    if field in own and field in sweep_fields(spec):
+        return dataclasses.replace(spec, **{field: value}), train
+    if dataclasses.is_dataclass(spec.architecture) and field in sweep_fields(spec):
+        arch = dataclasses.replace(spec.architecture, **{field: value})
+        return dataclasses.replace(spec, architecture=arch), train
+    raise ValueError(f"--set {field}: {spec.name} has no such setting; choose one of "
+                     f"{sorted([*sweep_fields(spec), *TRAIN_FIELDS])}")
 
 
 @dataclass(frozen=True)
@@ -288,8 +324,9 @@ class Study:
     Attributes:
         name: its name on the command line.
         help: one line for ``--help``.
-        run: ``(system, preset name, out folder, settings dict, *, workers, log) -> results``
-            (the study writes its own files into the folder).
+        run: ``(system, preset name, out folder, settings dict, *, pool, log) -> results``
+            (the study writes its own files into the folder and runs its jobs on ``pool``, the
+            command's :class:`~hypermpc.experiment.jobs.JobPool`).
         options: its command-line options (``field``: a key of the settings dict).
         defaults: the settings dict before options.
     """

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from hypermpc._io import atomic_write_json, atomic_write_text
 from hypermpc.evaluation.figures import _save, plt
-from hypermpc.experiment.jobs import Job, JobPool
+from hypermpc.experiment.jobs import Job
 from hypermpc.experiment.pipeline import evaluate_runs
 from hypermpc.experiment.reproduction import control_job, generate_job, train_job
 
@@ -35,7 +35,7 @@ def _key(length: float) -> str:
     return f"L{length:g}"
 
 
-def rope_length_study(system, preset_name: str, out: Path, settings: dict, *, workers: int,
+def rope_length_study(system, preset_name: str, out: Path, settings: dict, *, pool,
                       log=print) -> dict:
     """Run the study into ``out`` (``study.json``, ``study.md``, figures); returns results."""
     t0 = time.perf_counter()
@@ -71,9 +71,8 @@ def rope_length_study(system, preset_name: str, out: Path, settings: dict, *, wo
                              {"rope_length": fly}),
                             after=(f"train:{train_length:g}:{name}",), cost=100.0))
     log(f"rope-length study: {len(lengths)} lengths × {len(names)} predictors, tracking with "
-        f"{len(flights)} plant lengths, {workers} processes")
-    with JobPool(workers, log) as pool:
-        outcomes = pool.run(jobs)
+        f"{len(flights)} plant lengths, on {pool.describe()}")
+    outcomes = pool.run(jobs)
     failed = {n: o.error for n, o in outcomes.items() if not o.ok}
     prediction = {}
     for length in lengths:

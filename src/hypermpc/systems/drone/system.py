@@ -52,25 +52,29 @@ _HYPERPM = HyperPMConfig(n_control_points=8, gru_size=16, features=8, hidden2=64
 _RES = ResidualConfig(hidden=(32,), outputs=(7, 8, 9), inputs=tuple(range(3, 13)),
                       use_controls=False)
 _HD = HyperDynamicsConfig(16, 128)
+_N_REG = 0.0
+"""HyperPM's L1 penalty on the deviations. The paper has no drone table; the authors'
+default 0.05 weighs |Δθ| in newtons here (additive forces) and holds the horizontal forces
+at θ_const. The sweep that chose 0 is in docs/drone.md."""
 
 
 def _predictors(hyperpm: HyperPMConfig, batch: int | None = None) -> tuple[PredictorSpec, ...]:
     specs = (
         PredictorSpec("const_l", "long", 128, init_from=None),
         PredictorSpec("hd_l", "long", 128, architecture=_HD),
-        PredictorSpec("hyperpm", "long", 128, n_reg=0.05, architecture=hyperpm),
-        PredictorSpec("hyperpm_eac", "long", 128, n_reg=0.05,
+        PredictorSpec("hyperpm", "long", 128, n_reg=_N_REG, architecture=hyperpm),
+        PredictorSpec("hyperpm_eac", "long", 128, n_reg=_N_REG,
                       architecture=replace(hyperpm, use_planned_controls=False)),
         PredictorSpec("res", "long", 128, architecture=_RES),
         PredictorSpec("hd_l_res", "long", 128, architecture=_HD, init_from="res",
                       residual=_RES),
-        PredictorSpec("hyperpm_res", "long", 128, n_reg=0.05, architecture=hyperpm,
+        PredictorSpec("hyperpm_res", "long", 128, n_reg=_N_REG, architecture=hyperpm,
                       init_from="res", residual=_RES))
     return specs if batch is None else tuple(replace(s, batch_size=batch) for s in specs)
 
 
 _WINDOWS = dict(history=25, horizon=100, stride_train=5, stride_val=10, stride_test=5)
-_EXTRAS = (PredictorSpec("hyperpm_free_end", "long", 128, n_reg=0.05,
+_EXTRAS = (PredictorSpec("hyperpm_free_end", "long", 128, n_reg=_N_REG,
                          architecture=replace(_HYPERPM, last_point_on_const=False)),)
 """HyperPM whose last control point is free (not forced to θ_const): trained by name, the
 measurement that chose the default is in docs/drone.md."""
@@ -118,8 +122,11 @@ def _figures(ctx) -> list:
     dt = ctx.dataset.schema.sample_time
     w = next(iter(ctx.evaluations.values()))["windows"]
     needed = _window_force(w, dt)
-    # windows where the payload swings most, one per episode (no model's error looked at)
-    chosen = pick_windows(-needed[..., :2].std(axis=1).sum(axis=1), w.episode, 3)
+    # windows where the payload swings most, one per episode (no model's error looked at):
+    # by the payload's horizontal offset from the vehicle, not by the force, whose largest
+    # spread comes from the impulse of a rope snapping taut
+    offset = np.stack([w.extras[f"payload_{c}"] for c in "xy"], axis=-1) - w.states[..., :2]
+    chosen = pick_windows(-offset.std(axis=1).sum(axis=1), w.episode, 3)
     labels = [f"test window {i} (episode {w.episode[i]}, start {w.start[i]})" for i in chosen]
     paths = [rollout_figure(ctx, chosen, labels, margin=0.1, states=(0, 1, 2, 7, 8, 9))]
     for name in ("hyperpm", "hd_l"):
@@ -132,8 +139,8 @@ def _figures(ctx) -> list:
                 ctx.fig_dir / f"{name}_forces.png", t, theta, QUADROTOR.parameter_names,
                 None, "", np.asarray(r["predictor"].theta_const), labels, show=_FORCES,
                 needed=_as_theta(needed[chosen], QUADROTOR.n_params), needed_label=_NEEDED,
-                label=name, title=f"{name}'s forces over the horizon vs the force the "
-                "nominal model needs"))
+                needed_quantile=0.02, label=name,
+                title=f"{name}'s forces over the horizon vs the force the nominal model needs"))
     tracked = ctx.closed_loop.get(TRACKING.name)
     if tracked:
         paths.append(_paths_figure(ctx, tracked))

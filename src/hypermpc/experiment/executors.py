@@ -1,0 +1,170 @@
+"""Where the job pool's jobs run: worker processes on this machine (the default) or Ray tasks
+on a cluster (``pip install "hypermpc[ray]"``, ``--executor ray [--address ADDR]``).
+
+An executor runs one job at a time per call of :meth:`Executor.submit` and returns a
+:class:`concurrent.futures.Future` of ``(result, seconds)``; the :class:`~hypermpc.experiment.
+jobs.JobPool` decides what to submit when (dependencies, the longest chain first) and how
+many jobs run at once (:attr:`Executor.slots`). A job reads and writes files by the paths in
+its arguments, so on a cluster every node must see the output folder at the same path
+(shared storage); the job's return value travels back to the driver.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import os
+import time
+from collections.abc import Callable
+from typing import Any, Protocol
+
+__all__ = ["Executor", "ProcessExecutor", "RayExecutor", "ExecutorUnavailable",
+           "make_executor", "EXECUTORS", "run_timed"]
+
+EXECUTORS = ("process", "ray")
+
+
+class ExecutorUnavailable(RuntimeError):
+    """The executor asked for cannot start (its extra is not installed, no cluster at the
+    address); the message says how to fix it."""
+
+
+class Executor(Protocol):
+    """Runs jobs somewhere; see the module docstring."""
+
+    @property
+    def slots(self) -> int:
+        """How many jobs may run at once."""
+
+    def describe(self) -> str:
+        """One line for the log: where the jobs run."""
+
+    def submit(self, fn: Callable[..., Any], args: tuple, *, name: str,
+               resources: dict[str, float]) -> concurrent.futures.Future:
+        """Start ``fn(*args)``; the future gives ``(result, seconds)`` or raises."""
+
+    def close(self) -> None:
+        """Release the workers (a pool shared by several runs closes once)."""
+
+
+def run_timed(fn: Callable[..., Any], args: tuple, cwd: str | None = None) -> tuple[Any, float]:
+    """``(fn(*args), seconds)`` — what every executor's worker runs. ``cwd``: the driver's
+    working directory, so relative paths mean the same on a worker."""
+    if cwd is not None and os.path.isdir(cwd) and os.getcwd() != cwd:
+        os.chdir(cwd)
+    t0 = time.perf_counter()
+    return fn(*args), time.perf_counter() - t0
+
+
+class ProcessExecutor:
+    """Worker processes on this machine (``spawn``: JAX's threads do not survive ``fork``).
+
+    The processes start on the first job and stay until :meth:`close`, so every phase of an
+    experiment shares them.
+    """
+
+    def __init__(self, workers: int) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self._workers = workers
+        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
+
+    @property
+    def slots(self) -> int:
+        return self._workers
+
+    def describe(self) -> str:
+        return f"{self._workers} processes"
+
+    def submit(self, fn, args, *, name, resources):
+        del name, resources  # one job per process
+        if self._pool is None:
+            self._pool = concurrent.futures.ProcessPoolExecutor(
+                self._workers, mp_context=multiprocessing.get_context("spawn"))
+        return self._pool.submit(run_timed, fn, args)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+
+class RayExecutor:
+    """Jobs as Ray tasks: on a local Ray instance this executor starts (``address=None``,
+    ``num_cpus`` CPUs) or on a running cluster (``address="auto"`` or ``"ray://HOST:10001"``
+    or ``"HOST:6379"``).
+
+    Each job asks Ray for its ``resources`` (``cpus``, default 1; ``gpus``, default 0). A
+    job whose worker dies (a lost node, a killed process) is retried ``max_retries`` times;
+    a job that raises is not retried (training is deterministic: it would raise again) and
+    is reported by name by the pool.
+
+    Raises:
+        ExecutorUnavailable: Ray is not installed or no cluster answers at ``address``.
+    """
+
+    def __init__(self, address: str | None = None, *, num_cpus: int | None = None,
+                 max_retries: int = 2) -> None:
+        try:
+            import ray
+        except ImportError as exc:
+            raise ExecutorUnavailable(
+                "--executor ray needs Ray: pip install \"hypermpc[ray]\"") from exc
+        self._ray = ray
+        self._started = not ray.is_initialized()
+        if self._started:
+            try:
+                if address is None:
+                    ray.init(num_cpus=num_cpus, include_dashboard=False,
+                             logging_level="WARNING", log_to_driver=True)
+                else:
+                    ray.init(address=address, logging_level="WARNING", log_to_driver=True)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                raise ExecutorUnavailable(
+                    f"--address {address}: no Ray cluster answers ({exc}); start one with "
+                    "`ray start --head` or leave --address out for a local instance") from exc
+        self._remote = ray.remote(run_timed)
+        self._max_retries = max_retries
+        self._cwd = os.getcwd()
+        self._address = address
+
+    @property
+    def slots(self) -> int:
+        return max(1, int(self._ray.cluster_resources().get("CPU", 1)))
+
+    def describe(self) -> str:
+        where = "a local Ray instance" if self._address is None else f"Ray at {self._address}"
+        return f"{where} ({self.slots} CPUs)"
+
+    def submit(self, fn, args, *, name, resources):
+        options = {"num_cpus": resources.get("cpus", 1.0),
+                   "num_gpus": resources.get("gpus", 0.0),
+                   "max_retries": self._max_retries, "retry_exceptions": False,
+                   "name": name}
+        return self._remote.options(**options).remote(fn, args, self._cwd).future()
+
+    def close(self) -> None:
+        if self._started and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._started = False
+
+
+def make_executor(name: str = "process", *, workers: int | None = None,
+                  address: str | None = None) -> Executor:
+    """The executor called ``name`` (:data:`EXECUTORS`).
+
+    Args:
+        name: ``"process"`` (this machine's processes) or ``"ray"``.
+        workers: processes (``process``), or the CPUs of a local Ray instance (``ray``
+            without ``address``; default: every core).
+        address: a running Ray cluster (``ray`` only).
+    """
+    from hypermpc.experiment.jobs import default_workers
+
+    if name == "process":
+        if address is not None:
+            raise ValueError("--address is for --executor ray")
+        return ProcessExecutor(default_workers() if workers is None else workers)
+    if name == "ray":
+        return RayExecutor(address, num_cpus=workers if address is None else None)
+    raise ValueError(f"unknown executor {name!r}; choose one of {', '.join(EXECUTORS)}")
