@@ -1,6 +1,7 @@
 """Where the job pool's jobs run: this machine's processes or Ray tasks, same results; seeds."""
 
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -34,7 +35,10 @@ def _results(outcomes) -> dict:
 
 @pytest.fixture(scope="module")
 def ray_executor():
-    pytest.importorskip("ray", reason="the ray extra is not installed (pip install '.[ray]')")
+    ray = pytest.importorskip("ray",
+                              reason="the ray extra is not installed (pip install '.[ray]')")
+    # this test module is not importable in Ray's workers: send its job functions by value
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     executor = make_executor("ray", workers=2)
     yield executor
     executor.close()
@@ -83,36 +87,66 @@ def test_ray_without_the_extra_says_how_to_install(monkeypatch):
 
 
 @pytest.mark.slow
-def test_seeds_on_ray_match_single_seed_runs_in_processes(ray_executor, tmp_path):
-    """``--seeds 0,1`` on Ray: each seed's experiment is the one ``--seed`` gives in the
-    process pool (training seed 1 on the data of seed 0 included), and the summary's mean and
-    std are those of the seeds' numbers."""
-    runner = CliRunner()
+def test_a_seed_on_ray_is_the_experiment_the_process_pool_gives(ray_executor, tmp_path):
+    """``--seeds 0`` on Ray: the seed's experiment equals ``--seed 0`` in the process pool
+    (the same prediction numbers, closed loops and checks), and the summary is written."""
     data = tmp_path / "data"
-    result = runner.invoke(main, ["generate", "pendulum", "--out", str(data), "--episodes", "12",
-                                  "--seed", "1"])
+    result = CliRunner().invoke(main, ["generate", "pendulum", "--out", str(data),
+                                       "--episodes", "12", "--seed", "1"])
     assert result.exit_code == 0, result.output
     system = get_system("pendulum")
     plain = reproduce(system, "tiny", tmp_path / "plain", data_path=data, seed=0, workers=2,
                       log=lambda _: None, verbose=False)
     summary = reproduce(system, "tiny", tmp_path / "seeds", data_path=data, seed=0,
-                        seeds=[0, 1], executor=ray_executor, log=lambda _: None,
-                        verbose=False)
-    per_seed = {s: json.loads((tmp_path / "seeds" / f"seed_{s}" / "results.json").read_text())
-                for s in (0, 1)}
-    for name, row in plain["prediction"].items():
-        assert per_seed[0]["prediction"][name]["error_mean"] == row["error_mean"], name
-    assert per_seed[0]["mpc"]["hyperpm"]["cost_mean"] == plain["mpc"]["hyperpm"]["cost_mean"]
-    assert per_seed[0]["settings"]["seed"] == 0 and per_seed[1]["settings"]["seed"] == 1
-    errors = [per_seed[s]["prediction"]["hyperpm"]["error_mean"] for s in (0, 1)]
-    assert errors[0] != errors[1]  # the training seed matters
+                        seeds=[0], executor=ray_executor, log=lambda _: None, verbose=False)
+    on_ray = json.loads((tmp_path / "seeds" / "seed_0" / "results.json").read_text())
+    assert not on_ray.get("failed_jobs") and not plain.get("failed_jobs")
+    assert on_ray["prediction"] == plain["prediction"]
+    outcomes = ("cost_mean", "cost_std", "success_rate", "solver_failure_rate",
+                "failed_step_fraction", "n_episodes")  # not the measured times
+    assert list(on_ray["mpc"]) == list(plain["mpc"])
+    for c, row in plain["mpc"].items():
+        assert [on_ray["mpc"][c][k] for k in outcomes] == [row[k] for k in outcomes], c
+    assert [c["met"] for c in on_ray["checks"]] == [c["met"] for c in plain["checks"]]
     row = summary["prediction"]["hyperpm"]["error_mean"]
-    assert row["per_seed"] == {"0": errors[0], "1": errors[1]} and row["n"] == 2
-    assert row["mean"] == pytest.approx(np.mean(errors))
-    assert row["std"] == pytest.approx(np.std(errors))
-    assert set(summary["mpc"]) == set(plain["mpc"])
+    assert row == {"mean": plain["prediction"]["hyperpm"]["error_mean"], "std": 0.0, "n": 1,
+                   "per_seed": {"0": plain["prediction"]["hyperpm"]["error_mean"]}}
     assert "Ray" in summary["timing"]["executor"]
     report = (tmp_path / "seeds" / "report.md").read_text()
-    assert "| `hyperpm` | " in report and "seed 1" in report and "0.447" in report
+    assert "| `hyperpm` | " in report and "seed 0" in report and "0.447" in report
     on_disk = json.loads((tmp_path / "seeds" / "results.json").read_text())
-    assert on_disk["seeds"] == [0, 1] and on_disk["prediction"] == summary["prediction"]
+    assert on_disk["seeds"] == [0] and on_disk["prediction"] == summary["prediction"]
+
+
+def _payload(errors: dict, costs: dict, met: list) -> dict:
+    return {"prediction": {n: {"error_mean": e, "error_median": e / 2, "improvement_pct": None}
+                           for n, e in errors.items()},
+            "mpc": {n: {"cost_mean": c, "success_rate": 1.0, "solver_failure_rate": 0.0,
+                        "solve_ms_p95": 1.0} for n, c in costs.items()},
+            "checks": [{"label": f"check {i}", "met": m} for i, m in enumerate(met)]}
+
+
+def test_seed_summary_is_mean_and_std_across_seeds_with_missing_values_left_out():
+    from hypermpc.experiment.report import render_seeds_report
+    from hypermpc.experiment.reproduction import seeds_payload
+
+    system = get_system("pendulum")
+    payloads = {0: _payload({"const_l": 1.0, "hyperpm": 0.5}, {"hyperpm": 20.0}, [True, True]),
+                1: _payload({"const_l": 3.0, "hyperpm": 0.7}, {"hyperpm": 30.0}, [True, False]),
+                2: _payload({"const_l": 2.0}, {"hyperpm": 40.0}, [False, True])}
+    payloads[2]["failed_jobs"] = {"train:hyperpm": "ValueError: x"}
+    summary = seeds_payload(system, system.preset("tiny"), payloads, data_seed=7)
+    const = summary["prediction"]["const_l"]["error_mean"]
+    assert const["mean"] == pytest.approx(2.0) and const["n"] == 3
+    assert const["std"] == pytest.approx(np.std([1.0, 3.0, 2.0]))
+    hyper = summary["prediction"]["hyperpm"]["error_mean"]
+    assert hyper["n"] == 2 and hyper["mean"] == pytest.approx(0.6)
+    assert hyper["per_seed"] == {"0": 0.5, "1": 0.7, "2": None}
+    assert summary["mpc"]["hyperpm"]["cost_mean"]["mean"] == pytest.approx(30.0)
+    assert summary["checks"][1]["met"] == {"0": True, "1": False, "2": True}
+    assert summary["failed_jobs"] == {"seed_2/train:hyperpm": "ValueError: x"}
+    summary["timing"] = {"total_s": 1.0, "data_s": 0.1, "pool_s": 0.8, "executor": "x"}
+    summary["environment"] = {"python": "3.11", "platform": "p", "packages": {}}
+    report = render_seeds_report(system, summary)
+    assert "| `hyperpm` | 0.6 ± 0.1 (2) | 0.5 | 0.7 | — |" in report
+    assert "**not met**" in report and "seed_2/train:hyperpm" in report

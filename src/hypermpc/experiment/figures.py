@@ -30,24 +30,27 @@ def pick_windows(score: np.ndarray, episodes: np.ndarray, count: int) -> list[in
 
 
 def rollout_figure(ctx, chosen: list[int], labels: list[str], margin: float,
-                   states: tuple[int, ...] | None = None) -> Path:
+                   states: tuple[int, ...] | None = None,
+                   relative: tuple[int, ...] = ()) -> Path:
     """Every table model's rollout on the chosen test windows, beside the truth.
 
-    Angles are drawn relative to the window's first sample (a spinning pendulum reaches
-    tens of radians); each state's y range is the truth's ± 50 % ± ``margin``, so a
-    diverging baseline does not hide the others. ``states``: the rows shown (default all).
+    Angles and the ``relative`` states (e.g. positions that drift over tens of metres) are
+    drawn relative to the window's first sample (a spinning pendulum reaches tens of
+    radians); each state's y range is the truth's ± 50 % ± ``margin``, so a diverging
+    baseline does not hide the others. ``states``: the rows shown (default all).
     """
     results = {n: ctx.evaluations[n] for n in ctx.system.table if n in ctx.evaluations}
     windows = next(iter(results.values()))["windows"]
     model = ctx.system.model
-    angle = np.array([v.angle for v in model.states], dtype=float)
+    angle = np.array([v.angle or i in relative for i, v in enumerate(model.states)],
+                     dtype=float)
     offset = windows.states[chosen][:, :1, :] * angle
     truth = windows.states[chosen] - offset
     predictions = {n: r["predicted"][chosen] - offset for n, r in results.items()}
     span = [(truth[..., s].min(), truth[..., s].max()) for s in range(truth.shape[2])]
     ylims = [(lo - 0.5 * (hi - lo) - margin, hi + 0.5 * (hi - lo) + margin) for lo, hi in span]
-    names = [f"{v.name} − {v.name}(0) [{v.unit}]" if v.angle else f"{v.name} [{v.unit}]"
-             for v in model.states]
+    names = [f"{v.name} − {v.name}(0) [{v.unit}]" if angle[i] else f"{v.name} [{v.unit}]"
+             for i, v in enumerate(model.states)]
     shown = list(range(model.nx)) if states is None else list(states)
     t = np.arange(windows.horizon) * ctx.dataset.schema.sample_time
     return plot_rollouts(ctx.fig_dir / "prediction_rollouts.png", t, truth[..., shown],

@@ -158,9 +158,10 @@ class JobPool:
                 name = running.pop(future)
                 try:
                     result, seconds = future.result()
-                    finish(JobOutcome(name, result, seconds=seconds))
+                    outcome = JobOutcome(name, result, seconds=seconds)
                 except Exception as exc:  # noqa: BLE001 - reported by name, others go on
-                    finish(JobOutcome(name, error=error_text(exc)))
+                    outcome = JobOutcome(name, error=error_text(exc))
+                finish(outcome)  # outside the try: a failing callback is not the job's error
         return {j.name: outcomes[j.name] for j in jobs if j.name in outcomes}
 
     def _run_here(self, job: Job) -> JobOutcome:

@@ -366,7 +366,9 @@ def seeds_payload(system: System, preset: Preset, payloads: dict[int, dict],
 
 def _reporter(log):
     def report(outcome) -> None:
-        kind, _, name = outcome.name.partition(":")
+        prefix, _, job = outcome.name.rpartition("/")  # a seed's jobs: seed_S/kind:name
+        kind, _, name = job.partition(":")
+        name = f"{prefix}/{name}" if prefix else name
         if not outcome.ok or kind == "data":
             return
         r = outcome.result

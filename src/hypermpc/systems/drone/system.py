@@ -128,7 +128,8 @@ def _figures(ctx) -> list:
     offset = np.stack([w.extras[f"payload_{c}"] for c in "xy"], axis=-1) - w.states[..., :2]
     chosen = pick_windows(-offset.std(axis=1).sum(axis=1), w.episode, 3)
     labels = [f"test window {i} (episode {w.episode[i]}, start {w.start[i]})" for i in chosen]
-    paths = [rollout_figure(ctx, chosen, labels, margin=0.1, states=(0, 1, 2, 7, 8, 9))]
+    paths = [rollout_figure(ctx, chosen, labels, margin=0.1, states=(0, 1, 2, 7, 8, 9),
+                            relative=(0, 1, 2))]
     for name in ("hyperpm", "hd_l"):
         if name in ctx.evaluations:
             r = ctx.evaluations[name]
