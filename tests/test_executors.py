@@ -128,7 +128,7 @@ def _payload(errors: dict, costs: dict, met: list) -> dict:
 
 def test_seed_summary_is_mean_and_std_across_seeds_with_missing_values_left_out():
     from hypermpc.experiment.report import render_seeds_report
-    from hypermpc.experiment.reproduction import seeds_payload
+    from hypermpc.experiment.seeds import seeds_payload
 
     system = get_system("pendulum")
     payloads = {0: _payload({"const_l": 1.0, "hyperpm": 0.5}, {"hyperpm": 20.0}, [True, True]),

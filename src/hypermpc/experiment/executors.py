@@ -15,13 +15,19 @@ import concurrent.futures
 import multiprocessing
 import os
 import time
+import warnings
 from collections.abc import Callable
 from typing import Any, Protocol
 
-__all__ = ["Executor", "ProcessExecutor", "RayExecutor", "ExecutorUnavailable",
+__all__ = ["default_workers", "Executor", "ProcessExecutor", "RayExecutor", "ExecutorUnavailable",
            "make_executor", "EXECUTORS", "run_timed"]
 
 EXECUTORS = ("process", "ray")
+
+
+def default_workers() -> int:
+    """One worker per CPU core, at most 2 (each XLA process keeps about a core busy)."""
+    return min(2, os.cpu_count() or 1)
 
 
 class ExecutorUnavailable(RuntimeError):
@@ -114,11 +120,17 @@ class RayExecutor:
         self._started = not ray.is_initialized()
         if self._started:
             try:
-                if address is None:
-                    ray.init(num_cpus=num_cpus, include_dashboard=False,
-                             logging_level="WARNING", log_to_driver=True)
-                else:
-                    ray.init(address=address, logging_level="WARNING", log_to_driver=True)
+                with warnings.catch_warnings():
+                    # Ray starts its processes by fork + exec; JAX's fork hook warns about a
+                    # fork of a multithreaded process, which the exec makes harmless
+                    warnings.filterwarnings("ignore", r"os\.fork\(\) was called",
+                                            RuntimeWarning)
+                    if address is None:
+                        ray.init(num_cpus=num_cpus, include_dashboard=False,
+                                 logging_level="WARNING", log_to_driver=True)
+                    else:
+                        ray.init(address=address, logging_level="WARNING",
+                                 log_to_driver=True)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 raise ExecutorUnavailable(
                     f"--address {address}: no Ray cluster answers ({exc}); start one with "
@@ -159,8 +171,6 @@ def make_executor(name: str = "process", *, workers: int | None = None,
             without ``address``; default: every core).
         address: a running Ray cluster (``ray`` only).
     """
-    from hypermpc.experiment.jobs import default_workers
-
     if name == "process":
         if address is not None:
             raise ValueError("--address is for --executor ray")

@@ -18,14 +18,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from hypermpc.experiment.executors import Executor, ProcessExecutor
+from hypermpc.experiment.executors import Executor, ProcessExecutor, default_workers
 
 __all__ = ["Job", "JobOutcome", "JobPool", "default_workers"]
-
-
-def default_workers() -> int:
-    """One worker per CPU core, at most 2 (each XLA process keeps about a core busy)."""
-    return min(2, os.cpu_count() or 1)
 
 
 @dataclass(frozen=True)

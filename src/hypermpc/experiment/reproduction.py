@@ -17,8 +17,6 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
-
 from hypermpc._env import environment
 from hypermpc._io import LOCK_FILE, FolderLock, atomic_write_json, atomic_write_text
 from hypermpc.data import DataError, Dataset
@@ -38,12 +36,13 @@ from hypermpc.experiment.pipeline import (
 )
 from hypermpc.experiment.registry import get_system
 from hypermpc.experiment.report import render_report, render_seeds_report
+from hypermpc.experiment.seeds import prefixed, seeds_payload
 from hypermpc.experiment.system import Preset, System
 from hypermpc.mpc.closed_loop import episode_record, run_controller
 from hypermpc.training.checkpoint import RunHistory
 from hypermpc.training.trainer import TrainingDiverged
 
-__all__ = ["reproduce", "seeds_payload", "Context", "resolve_data", "make_task", "train_job",
+__all__ = ["reproduce", "Context", "resolve_data", "make_task", "train_job",
            "control_job", "generate_job"]
 
 
@@ -247,9 +246,8 @@ def reproduce(system: System, preset_name: str, out: str | Path, *, data_path=No
         seeds: training seeds: every predictor and closed loop once per seed, each seed's
             experiment in ``out/seed_<s>/`` (all on the data of ``seed``), and in ``out`` the
             mean ± std across seeds beside the per-seed numbers (:func:`seeds_payload`).
-        workers: processes of the job pool (default :func:`default_workers`); ignored when
-            ``executor`` is given.
-        executor: where the jobs run (default: this machine's processes); closed here.
+        workers: processes of the job pool (default :func:`default_workers`).
+        executor: where the jobs run instead (e.g. Ray); closed at the end.
         reuse_runs: keep completed runs with the same configuration and data.
         overwrite: train everything again in a folder that holds an experiment.
         log: one-line status printer.
@@ -277,7 +275,7 @@ def reproduce(system: System, preset_name: str, out: str | Path, *, data_path=No
         jobs = []
         for s, folder in folders.items():
             prefix = "" if seeds is None else f"seed_{s}/"
-            jobs += _prefixed(_jobs(system, preset, folder, data_path, s, reuse_runs,
+            jobs += prefixed(_jobs(system, preset, folder, data_path, s, reuse_runs,
                                     overwrite, verbose), prefix)
         with JobPool(default_workers() if workers is None else workers, log,
                      executor) as pool:
@@ -313,55 +311,6 @@ def reproduce(system: System, preset_name: str, out: str | Path, *, data_path=No
         atomic_write_json(out / "results.json", summary)
     log(f"wrote {out / 'results.json'} and {out / 'report.md'} (and one folder per seed)")
     return summary
-
-
-def _prefixed(jobs: list[Job], prefix: str) -> list[Job]:
-    """``jobs`` named ``prefix + name`` (one seed's jobs beside another's in one pool)."""
-    if not prefix:
-        return jobs
-    return [replace(j, name=prefix + j.name, after=tuple(prefix + a for a in j.after))
-            for j in jobs]
-
-
-def seeds_payload(system: System, preset: Preset, payloads: dict[int, dict],
-                  data_seed: int) -> dict:
-    """Mean and standard deviation across seeds of every predictor's test error and every
-    controller's summary, with the per-seed values (``results.json`` of a ``--seeds`` run).
-
-    A number a seed lacks (its job failed) is left out of that row's statistics; ``n`` says
-    how many seeds a row has.
-    """
-    seeds = list(payloads)
-
-    def stats(values: list) -> dict:
-        have = [float(v) for v in values if v is not None]
-        return {"mean": float(np.mean(have)) if have else None,
-                "std": float(np.std(have)) if have else None, "n": len(have),
-                "per_seed": dict(zip(map(str, seeds), values, strict=True))}
-
-    def section(key: str, fields: tuple[str, ...]) -> dict:
-        names = list(dict.fromkeys(n for p in payloads.values() for n in p.get(key, {})))
-        return {n: {f: stats([payloads[s].get(key, {}).get(n, {}).get(f) for s in seeds])
-                    for f in fields} for n in names}
-
-    out = {"system": system.name, "preset": preset.name, "seeds": seeds,
-           "data_seed": data_seed, "folders": {str(s): f"seed_{s}" for s in seeds},
-           "prediction": section("prediction", ("error_mean", "error_median",
-                                                "improvement_pct"))}
-    for task in system.tasks:
-        key = system.results_key(task.name)
-        out[key] = section(key, ("cost_mean", "success_rate", "solver_failure_rate",
-                                 "solve_ms_p95"))
-    labels = list(dict.fromkeys(c["label"] for p in payloads.values() for c in p["checks"]))
-    out["checks"] = [{"label": label,
-                      "met": {str(s): next((c["met"] for c in p["checks"]
-                                            if c["label"] == label), None)
-                              for s, p in payloads.items()}} for label in labels]
-    failed = {f"seed_{s}/{n}": e for s, p in payloads.items()
-              for n, e in p.get("failed_jobs", {}).items()}
-    if failed:
-        out["failed_jobs"] = failed
-    return out
 
 
 def _reporter(log):

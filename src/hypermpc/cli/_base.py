@@ -1,0 +1,187 @@
+"""The command line's shared pieces: the ``main`` group, user-error handling, the
+per-system options (:class:`SystemCommand`), output-folder checks."""
+
+from __future__ import annotations
+
+import functools
+import sys
+import tempfile
+from pathlib import Path
+
+import click
+
+__all__ = ["main", "SystemCommand", "EXIT_USAGE", "EXIT_DIVERGED", "EXIT_JOBS"]
+
+EXIT_USAGE, EXIT_DIVERGED, EXIT_JOBS = 2, 3, 4
+
+
+
+def _progress_factory(desc: str):
+    from tqdm.auto import tqdm
+
+    def make(total: int):
+        return tqdm(total=total, desc=desc, unit="step", dynamic_ncols=True, leave=True,
+                    mininterval=1.0)
+
+    return make
+
+
+def _echo(message: str) -> None:
+    click.echo(message, err=True)
+
+
+def _fail(message: str, code: int = EXIT_USAGE):
+    click.echo(f"error: {message}", err=True)
+    sys.exit(code)
+
+
+def _user_errors(fn):
+    """One line and a non-zero exit for every user error instead of a traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from hypermpc._io import LockedError
+        from hypermpc._refs import ObjectReferenceError
+        from hypermpc.data import DataError, DataWarning
+        from hypermpc.experiment import ChoiceError
+        from hypermpc.experiment.executors import ExecutorUnavailable
+        from hypermpc.models import ModelError
+        from hypermpc.training.checkpoint import CheckpointError
+        from hypermpc.training.trainer import TrainingDiverged
+
+        try:
+            return fn(*args, **kwargs)
+        except TrainingDiverged as exc:
+            _fail(str(exc), EXIT_DIVERGED)
+        except (DataError, DataWarning, CheckpointError, LockedError, ChoiceError, ModelError,
+                ObjectReferenceError, ExecutorUnavailable, ValueError) as exc:
+            _fail(str(exc))
+        except MemoryError:
+            _fail("out of memory; ask for less (fewer --episodes, a smaller preset)")
+        except OSError as exc:
+            where = exc.filename or ""
+            _fail(f"{where}: {exc.strerror or exc}; check the path and its permissions")
+
+    return wrapper
+
+
+def _writable_folder(path: str | Path, option: str = "--out") -> Path:
+    """Check that ``path`` can be created and written before any long work starts."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise click.UsageError(f"{option} {path}: is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".hypermpc-write-test-"):
+            pass
+    except OSError as exc:
+        raise click.UsageError(f"{option} {path}: cannot write there ({exc.strerror}); "
+                               "choose another folder") from None
+    return path
+
+
+def _click_option(option) -> click.Option:
+    """A click option from a declared :class:`~hypermpc.experiment.Option`."""
+    if option.type is bool:
+        return click.Option([option.flag], is_flag=True, default=None, help=option.help)
+    if isinstance(option.type, tuple):
+        kind = click.Choice(option.type)
+    elif option.type in (int, float) and option.minimum is not None:
+        kind = (click.IntRange if option.type is int else click.FloatRange)(min=option.minimum)
+    else:
+        kind = option.type
+    return click.Option([option.flag], type=kind, default=None, help=option.help)
+
+
+def _apply_options(options, settings, values: dict):
+    for option in options:
+        value = values.pop(option.dest, None)
+        if value is not None:
+            settings = option.applied(settings, value)
+    return settings
+
+
+class SystemCommand(click.Command):
+    """A command whose first argument is ``SYSTEM`` and whose options depend on it."""
+
+    def __init__(self, *args, system_params=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.system_params = system_params or (lambda system: [])
+
+    def _system_token(self, args: list[str]) -> str | None:
+        takes_value = {name for p in self.params if isinstance(p, click.Option)
+                       and not p.is_flag for name in p.opts}
+        skip = False
+        for token in args:
+            if skip:
+                skip = False
+            elif token == "--":
+                continue
+            elif token.startswith("-"):
+                skip = token in takes_value
+            else:
+                return token
+        return None
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        from hypermpc.experiment import ChoiceError, get_system
+
+        token = self._system_token(args)
+        system = None
+        if token is not None:
+            try:
+                system = get_system(token)
+            except ChoiceError as exc:
+                if not any(a in ("-h", "--help") for a in args):
+                    raise click.UsageError(str(exc), ctx) from None
+        ctx.meta["system"] = system
+        ctx.meta["system_params"] = self.system_params(system)
+        return super().parse_args(ctx, args)
+
+    def get_params(self, ctx: click.Context) -> list[click.Parameter]:
+        params = super().get_params(ctx)
+        return params[:-1] + ctx.meta.get("system_params", []) + params[-1:]  # --help last
+
+
+def _system_arg(fn):
+    return click.argument("system", metavar="SYSTEM")(fn)
+
+
+def _choice(values) -> click.ParamType:
+    """The choices of a known system; any name before SYSTEM is known (``--help``)."""
+    return click.Choice(list(values)) if values else click.STRING
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    click.echo(f"warning: {message}", err=True)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="hypermpc")
+@click.option("--strict", is_flag=True,
+              help="Treat implausible values in logs (a value orders of magnitude beyond its "
+              "channel's scale) as errors instead of warnings.")
+def main(strict: bool) -> None:
+    """HyperPM and HyperMPC: learn trajectories of an analytic model's parameters.
+
+    Typical use: generate (or bring) data, train predictors, evaluate them, run one in
+    closed loop, or reproduce a paper experiment with one command. `hypermpc systems`
+    lists the systems, their presets, predictors and tasks.
+    """
+    import warnings
+
+    from hypermpc.data import DataWarning
+
+    warnings.showwarning = _show_warning
+    if strict:
+        warnings.simplefilter("error", DataWarning)
+
+
+def _train_params(system) -> list[click.Parameter]:
+    return [
+        click.Option(["--model", "predictor"], required=True,
+                     type=_choice(system.predictor_names if system else ()),
+                     help="Predictor to train (`hypermpc systems` lists each system's)."),
+        click.Option(["--preset"], default="quick", show_default=True,
+                     type=_choice(system.presets if system else ()),
+                     help="Hyper-parameter preset.")]

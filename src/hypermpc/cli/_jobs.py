@@ -1,0 +1,191 @@
+"""``reproduce``, ``study`` and ``sweep``: the commands whose jobs run on the engine's job
+pool (this machine's processes or Ray, ``--executor``)."""
+
+from __future__ import annotations
+
+import click
+
+from hypermpc.cli._base import (
+    EXIT_JOBS,
+    SystemCommand,
+    _apply_options,
+    _choice,
+    _click_option,
+    _echo,
+    _fail,
+    _system_arg,
+    _train_params,
+    _user_errors,
+    _writable_folder,
+    main,
+)
+
+
+def _executor_options(fn):
+    """``--workers``, ``--executor``, ``--address``: where the job pool's jobs run."""
+    fn = click.option("--address", default=None, metavar="ADDR",
+                      help="--executor ray: a running Ray cluster ('auto', HOST:6379 or "
+                      "ray://HOST:10001; default: start a local instance).")(fn)
+    fn = click.option("--executor", type=click.Choice(["process", "ray"]), default="process",
+                      show_default=True, help="Run the jobs in this machine's processes or as "
+                      "Ray tasks (pip install \"hypermpc[ray]\"; outputs on storage every "
+                      "node sees at the same path).")(fn)
+    return click.option("--workers", type=click.IntRange(min=1), default=None,
+                        help="Processes of the job pool (default: min(2, CPU cores)); with "
+                        "--executor ray and no --address: the CPUs of the local Ray "
+                        "instance.")(fn)
+
+
+def _make_executor(name: str, workers: int | None, address: str | None):
+    """The Ray executor, or None for this machine's processes (``--workers`` of them)."""
+    from hypermpc.experiment.executors import make_executor
+
+    if address is not None and name != "ray":
+        raise click.UsageError("--address needs --executor ray")
+    return None if name == "process" else make_executor(name, workers=workers,
+                                                        address=address)
+
+
+def _int_list(text: str, option: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise click.UsageError(f"{option} {text}: expected comma-separated integers, e.g. "
+                               "0,1,2") from None
+    if not values:
+        raise click.UsageError(f"{option}: give at least one seed, e.g. 0,1,2")
+    return values
+
+
+def _reproduce_params(system) -> list[click.Parameter]:
+    return [click.Option(["--preset"], required=True,
+                         type=_choice(system.presets if system else ()),
+                         help="quick: minutes on 2 CPU cores; paper: the paper's settings "
+                         "(hours).")]
+
+
+@main.command(cls=SystemCommand, system_params=_reproduce_params)
+@_system_arg
+@click.option("--out", "out_dir", required=True, type=click.Path(),
+              help="Output folder: results.json, report.md, figures/, runs/ (and data/).")
+@click.option("--data", "data_path", type=click.Path(exists=True), default=None,
+              help="A simulated system: use this dataset instead of generating one; a system "
+              "of logs: its data (default: the system's, `hypermpc systems` says which).")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
+@click.option("--reuse-runs", is_flag=True,
+              help="Keep the runs in OUT/runs that completed with the same configuration and "
+              "data (e.g. after an interruption); train the others again.")
+@click.option("--overwrite", is_flag=True, help="Train everything again in an OUT that holds "
+              "an experiment.")
+@_executor_options
+@click.option("--seeds", default=None, metavar="S1,S2,...",
+              help="Train every predictor and run every controller once per seed (OUT/seed_S/), "
+              "on the data of --seed; OUT/report.md gives mean ± std across seeds.")
+@click.pass_context
+@_user_errors
+def reproduce(ctx, system, out_dir, data_path, seed, reuse_runs, overwrite, workers, executor,
+              address, seeds, preset):
+    """Run a paper experiment end to end and write its report."""
+    from hypermpc.experiment import reproduce as run
+
+    seed_list = _int_list(seeds, "--seeds") if seeds is not None else None
+    out = _writable_folder(out_dir)
+    payload = run(ctx.meta["system"], preset, out, data_path=data_path, seed=seed,
+                  seeds=seed_list, executor=_make_executor(executor, workers, address),
+                  reuse_runs=reuse_runs, overwrite=overwrite, log=_echo)
+    if seed_list is None:
+        for name, row in payload["prediction"].items():
+            click.echo(f"{name:12s} error {row['error_mean']:.4g} ± {row['error_std']:.3g}")
+        for name, row in payload.get("mpc", {}).items():
+            click.echo(f"{name:12s} success {100 * row['success_rate']:.0f} %, cost "
+                       f"{row['cost_mean']:.2f}")
+    else:
+        for name, row in payload["prediction"].items():
+            e = row["error_mean"]
+            click.echo(f"{name:12s} error {e['mean']:.4g} ± {e['std']:.3g} across "
+                       f"{e['n']} seeds")
+    click.echo(f"total {payload['timing']['total_s']:.0f} s; report: {out / 'report.md'}")
+    if payload.get("failed_jobs"):
+        _fail("these jobs failed (results of the others are written): "
+              + "; ".join(f"{n}: {e}" for n, e in payload["failed_jobs"].items()), EXIT_JOBS)
+
+
+def _study_params(system) -> list[click.Parameter]:
+    options = {o.flag: o for st in (system.studies if system else ()) for o in st.options}
+    return [click.Option(["--preset"], default="quick", show_default=True,
+                         type=_choice(system.presets if system else ()),
+                         help="Preset of the runs the study trains."),
+            *(_click_option(o) for o in options.values())]
+
+
+@main.command(cls=SystemCommand, system_params=_study_params)
+@_system_arg
+@click.argument("name", metavar="STUDY")
+@click.option("--out", "out_dir", required=True, type=click.Path(),
+              help="Output folder of the study (its data, runs, results and report).")
+@_executor_options
+@click.pass_context
+@_user_errors
+def study(ctx, system, name, out_dir, workers, executor, address, preset, **extra):
+    """Run one of SYSTEM's studies beyond the paper's tables (`hypermpc systems` lists them)."""
+    sysdef = ctx.meta["system"]
+    declared = sysdef.study(name)
+    settings = _apply_options(declared.options, dict(declared.defaults), extra)
+    out = _writable_folder(out_dir)
+    from hypermpc.experiment.jobs import JobPool, default_workers
+
+    with JobPool(workers or default_workers(), _echo,
+                 _make_executor(executor, workers, address)) as pool:
+        declared.run(sysdef, preset, out, settings, pool=pool, log=_echo)
+    click.echo(f"wrote the {name} study to {out}")
+
+
+@main.command(cls=SystemCommand, system_params=_train_params)
+@_system_arg
+@click.option("--set", "setting", required=True, metavar="FIELD=V1,V2,...",
+              help="The setting to vary and its values, e.g. sigma_robust=0.05,0.2,0.5 (a "
+              "field of the predictor, its architecture, or lr, weight_decay, clip, epochs).")
+@click.option("--out", "out_dir", required=True, type=click.Path(),
+              help="Output folder: sweep.json, sweep.md, runs/ (and data/).")
+@click.option("--data", "data_path", type=click.Path(exists=True), default=None,
+              help="The data (default as for reproduce: generated for a simulated system, "
+              "the system's own logs otherwise).")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed.")
+@click.option("--init", "init_run", type=click.Path(exists=True, file_okay=False),
+              default=None, help="A trained run whose θ initialises every run (default: the "
+              "predictor's init_from predictor is trained first).")
+@click.option("--reuse-runs", is_flag=True,
+              help="Keep the runs in OUT/runs that completed with the same configuration.")
+@_executor_options
+@click.pass_context
+@_user_errors
+def sweep(ctx, system, setting, out_dir, data_path, seed, init_run, reuse_runs, workers,
+          executor, address, predictor, preset):
+    """Train one predictor once per value of one setting and compare the runs."""
+    from hypermpc.experiment.jobs import JobPool, default_workers
+    from hypermpc.experiment.sweep import parse_values
+    from hypermpc.experiment.sweep import sweep as run
+
+    sysdef = ctx.meta["system"]
+    field, sep, text = setting.partition("=")
+    if not sep or not field.strip():
+        raise click.UsageError(f"--set {setting}: expected FIELD=V1,V2,..., e.g. "
+                               "sigma_robust=0.05,0.2,0.5")
+    field = field.strip()
+    preset_def = sysdef.preset(preset)
+    values = parse_values(preset_def.spec(predictor), preset_def.train_config(predictor), field,
+                          text)
+    out = _writable_folder(out_dir)
+    with JobPool(workers or default_workers(), _echo,
+                 _make_executor(executor, workers, address)) as pool:
+        payload = run(sysdef, predictor, field, values, out, preset_name=preset,
+                      data_path=data_path, seed=seed, init_run=init_run, pool=pool,
+                      reuse_runs=reuse_runs, log=_echo)
+    for name, row in payload["runs"].items():
+        test = row["test"]["error_mean"] if row["test"] else float("nan")
+        click.echo(f"{name:24s} validation {row['best_val_error']:.4g}, test {test:.4g}")
+    if payload["failed_jobs"]:
+        _fail("these jobs failed (results of the others are written): "
+              + "; ".join(f"{n}: {e}" for n, e in payload["failed_jobs"].items()), EXIT_JOBS)
+
+
