@@ -46,6 +46,21 @@ def _make_executor(name: str, workers: int | None, address: str | None):
                                                         address=address)
 
 
+def _pool(workers: int | None, executor: str, address: str | None):
+    """The command's job pool: ``--workers`` processes, or the executor asked for."""
+    from hypermpc.experiment.jobs import JobPool, default_workers
+
+    return JobPool(workers or default_workers(), _echo,
+                   _make_executor(executor, workers, address))
+
+
+def _fail_jobs(failed: dict | None) -> None:
+    """Exit 4 naming the jobs that failed (the others' results are written)."""
+    if failed:
+        _fail("these jobs failed (results of the others are written): "
+              + "; ".join(f"{n}: {e}" for n, e in failed.items()), EXIT_JOBS)
+
+
 def _int_list(text: str, option: str) -> list[int]:
     try:
         values = [int(v) for v in text.split(",") if v.strip()]
@@ -105,9 +120,7 @@ def reproduce(ctx, system, out_dir, data_path, seed, reuse_runs, overwrite, work
             click.echo(f"{name:12s} error {e['mean']:.4g} ± {e['std']:.3g} across "
                        f"{e['n']} seeds")
     click.echo(f"total {payload['timing']['total_s']:.0f} s; report: {out / 'report.md'}")
-    if payload.get("failed_jobs"):
-        _fail("these jobs failed (results of the others are written): "
-              + "; ".join(f"{n}: {e}" for n, e in payload["failed_jobs"].items()), EXIT_JOBS)
+    _fail_jobs(payload.get("failed_jobs"))
 
 
 def _study_params(system) -> list[click.Parameter]:
@@ -132,10 +145,7 @@ def study(ctx, system, name, out_dir, workers, executor, address, preset, **extr
     declared = sysdef.study(name)
     settings = _apply_options(declared.options, dict(declared.defaults), extra)
     out = _writable_folder(out_dir)
-    from hypermpc.experiment.jobs import JobPool, default_workers
-
-    with JobPool(workers or default_workers(), _echo,
-                 _make_executor(executor, workers, address)) as pool:
+    with _pool(workers, executor, address) as pool:
         declared.run(sysdef, preset, out, settings, pool=pool, log=_echo)
     click.echo(f"wrote the {name} study to {out}")
 
@@ -162,7 +172,6 @@ def study(ctx, system, name, out_dir, workers, executor, address, preset, **extr
 def sweep(ctx, system, setting, out_dir, data_path, seed, init_run, reuse_runs, workers,
           executor, address, predictor, preset):
     """Train one predictor once per value of one setting and compare the runs."""
-    from hypermpc.experiment.jobs import JobPool, default_workers
     from hypermpc.experiment.sweep import parse_values
     from hypermpc.experiment.sweep import sweep as run
 
@@ -176,16 +185,13 @@ def sweep(ctx, system, setting, out_dir, data_path, seed, init_run, reuse_runs, 
     values = parse_values(preset_def.spec(predictor), preset_def.train_config(predictor), field,
                           text)
     out = _writable_folder(out_dir)
-    with JobPool(workers or default_workers(), _echo,
-                 _make_executor(executor, workers, address)) as pool:
+    with _pool(workers, executor, address) as pool:
         payload = run(sysdef, predictor, field, values, out, preset_name=preset,
                       data_path=data_path, seed=seed, init_run=init_run, pool=pool,
                       reuse_runs=reuse_runs, log=_echo)
     for name, row in payload["runs"].items():
         test = row["test"]["error_mean"] if row["test"] else float("nan")
         click.echo(f"{name:24s} validation {row['best_val_error']:.4g}, test {test:.4g}")
-    if payload["failed_jobs"]:
-        _fail("these jobs failed (results of the others are written): "
-              + "; ".join(f"{n}: {e}" for n, e in payload["failed_jobs"].items()), EXIT_JOBS)
+    _fail_jobs(payload.get("failed_jobs"))
 
 

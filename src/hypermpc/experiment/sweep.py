@@ -116,13 +116,11 @@ def sweep(system: System, predictor: str, field: str, values: list, out: str | P
         payload = {
             "system": system.name, "preset": preset.name, "predictor": predictor,
             "field": field, "values": values, "seed": seed, "data": str(data),
-            "runs": {
-                _run_name(field, v): {
-                    "value": v,
-                    "best_val_error": outcomes[f"train:{_run_name(field, v)}"].result[
-                        "best_val_error"],
-                    "status": outcomes[f"train:{_run_name(field, v)}"].result["status"],
-                    "test": rows.get(_run_name(field, v))} for v in trained},
+            "runs": {name: {"value": v, "best_val_error": result["best_val_error"],
+                            "status": result["status"], "test": rows.get(name)}
+                     for v in trained
+                     for name in [_run_name(field, v)]
+                     for result in [outcomes[f"train:{name}"].result]},
             "failed_jobs": {n: o.error for n, o in outcomes.items() if not o.ok},
             "timing": {"total_s": time.perf_counter() - t0, "executor": pool.describe(),
                        "jobs_s": {n: o.seconds for n, o in outcomes.items() if o.ok}},
