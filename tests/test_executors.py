@@ -40,6 +40,8 @@ def ray_executor():
     # this test module is not importable in Ray's workers: send its job functions by value
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     executor = make_executor("ray", workers=2)
+    # a local instance starts on the first job, not while the data are generated
+    assert not ray.is_initialized()
     yield executor
     executor.close()
 
@@ -51,6 +53,7 @@ def test_jobs_give_the_same_outcomes_in_processes_in_process_and_on_ray(ray_exec
     ray_pool = JobPool(log=lambda _: None, executor=ray_executor)
     assert ray_pool.workers == 2 and "Ray" in ray_pool.describe()
     on_ray = _results(ray_pool.run(_jobs()))
+    assert ray_pool.describe() == "a local Ray instance (2 CPUs)"  # now the cluster's count
     assert inline == processes == on_ray
     # a job that raises is reported by name with its own error; what waits for it is skipped
     assert on_ray["bad"] == (None, "ValueError: boom", False)

@@ -117,31 +117,52 @@ class RayExecutor:
             raise ExecutorUnavailable(
                 "--executor ray needs Ray: pip install \"hypermpc[ray]\"") from exc
         self._ray = ray
-        self._started = not ray.is_initialized()
-        if self._started:
+        self._address = address
+        self._num_cpus = num_cpus
+        self._max_retries = max_retries
+        self._cwd = os.getcwd()
+        self._remote = None
+        self._started = False
+        if address is not None:
+            self._connect()  # a wrong address fails now, not after the data are generated
+
+    def _connect(self) -> None:
+        """Start the local instance or join the cluster, once (a local instance starts on
+        the first job, so its processes do not compete with the data generation)."""
+        if self._remote is not None:
+            return
+        ray = self._ray
+        if not ray.is_initialized():
             try:
                 with warnings.catch_warnings():
                     # Ray starts its processes by fork + exec; JAX's fork hook warns about a
                     # fork of a multithreaded process, which the exec makes harmless
                     warnings.filterwarnings("ignore", r"os\.fork\(\) was called",
                                             RuntimeWarning)
-                    if address is None:
-                        ray.init(num_cpus=num_cpus, include_dashboard=False,
+                    if self._address is None:
+                        ray.init(num_cpus=self._num_cpus, include_dashboard=False,
                                  logging_level="WARNING", log_to_driver=True)
                     else:
-                        ray.init(address=address, logging_level="WARNING",
+                        ray.init(address=self._address, logging_level="WARNING",
                                  log_to_driver=True)
             except (ConnectionError, RuntimeError, ValueError) as exc:
+                if self._address is None:
+                    raise ExecutorUnavailable(
+                        f"--executor ray: the local Ray instance did not start ({exc})"
+                    ) from exc
                 raise ExecutorUnavailable(
-                    f"--address {address}: no Ray cluster answers ({exc}); start one with "
-                    "`ray start --head` or leave --address out for a local instance") from exc
+                    f"--address {self._address}: no Ray cluster answers ({exc}); start one "
+                    "with `ray start --head` or leave --address out for a local instance"
+                ) from exc
+            self._started = True
         self._remote = ray.remote(run_timed)
-        self._max_retries = max_retries
-        self._cwd = os.getcwd()
-        self._address = address
 
     @property
     def slots(self) -> int:
+        if self._remote is None and self._address is None and not self._ray.is_initialized():
+            # the local instance starts on the first job with this many CPUs
+            return max(1, self._num_cpus or os.cpu_count() or 1)
+        self._connect()
         return max(1, int(self._ray.cluster_resources().get("CPU", 1)))
 
     def describe(self) -> str:
@@ -153,12 +174,14 @@ class RayExecutor:
                    "num_gpus": resources.get("gpus", 0.0),
                    "max_retries": self._max_retries, "retry_exceptions": False,
                    "name": name}
+        self._connect()
         return self._remote.options(**options).remote(fn, args, self._cwd).future()
 
     def close(self) -> None:
         if self._started and self._ray.is_initialized():
             self._ray.shutdown()
         self._started = False
+        self._remote = None
 
 
 def make_executor(name: str = "process", *, workers: int | None = None,
