@@ -373,3 +373,26 @@ def test_soft_state_bound_options_are_checked():
         _speed_limited(soft_states=(1,), soft_l2=0.0)
     with pytest.raises(ValueError, match="soft_from_node"):
         _speed_limited(soft_states=(1,), soft_from_node=0)
+
+
+def test_a_qp_over_its_budget_gives_its_iterate_and_counts_as_failed():
+    ocp = _pendulum_ocp()
+    x0, theta = np.array([0.2, 0.5, 0.0]), PENDULUM_MPC.nominal
+    solver = build_solver(ocp, "rti", qp_budget=2)
+    cold = solver.cold_start(x0)
+    plan, status = solver.solve(x0, theta, X_REF_UP)
+    assert status.status == "over_budget" and not status.success, status
+    assert "budget of 2 iterations" in status.message and status.qp_retries == 0
+    assert solver.n_failures == 1
+    # the plan is the QP's iterate after two iterations, not the warm start
+    assert np.abs(plan.u - cold.u).max() > 1.0 and np.isfinite(plan.x).all()
+    # an interior-point iterate is only near its constraints (here x_0 = x0)
+    assert_close(plan.x[0], x0, atol=1e-3, rtol=0)
+    # a budget the QP fits in changes nothing
+    roomy, status = build_solver(ocp, "rti", qp_budget=50).solve(x0, theta, X_REF_UP)
+    exact, _ = build_solver(ocp, "rti").solve(x0, theta, X_REF_UP)
+    assert status.success, status
+    assert_close(roomy.x, exact.x, rtol=0, atol=0)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="qp_budget"):
+            build_solver(ocp, "rti", qp_budget=bad)

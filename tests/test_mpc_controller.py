@@ -98,3 +98,24 @@ def test_predictor_parameters_return_theta_const_past_the_trained_horizon():
     out = source(np.zeros((5, 2)), np.zeros((5, 1)), np.zeros((20, 1)))
     assert out.shape == (30, 5) and out.dtype == np.float64
     assert_close(out, np.tile(theta, (30, 1)), rtol=1e-6)
+
+
+def test_predictor_parameters_sample_a_non_uniform_grid_at_its_interval_midpoints(monkeypatch):
+    import hypermpc.predictors.inference as inference
+
+    seen = {}
+
+    def capture(predictor, times, t_max):
+        seen["times"], seen["t_max"] = np.asarray(times), t_max
+        return lambda *args: np.zeros((len(times), 5))
+
+    monkeypatch.setattr(inference, "parameter_trajectory_fn", capture)
+    constant = ConstantPredictor(PENDULUM, PENDULUM.nominal)
+    PredictorParameters(constant, n_nodes=4, dt=np.array([0.01, 0.01, 0.02, 0.04]),
+                        sample_time=0.01, horizon=20)
+    assert_close(seen["times"], [0.005, 0.015, 0.03, 0.06], rtol=0, atol=1e-15)
+    assert seen["t_max"] == pytest.approx(0.19)
+    PredictorParameters(constant, n_nodes=3, dt=np.full(3, 0.02), sample_time=0.01, horizon=20)
+    assert_close(seen["times"], (np.arange(3) + 0.5) * 0.02, rtol=0, atol=0)  # as one step
+    with pytest.raises(ValueError, match="interval lengths"):
+        PredictorParameters(constant, n_nodes=3, dt=np.ones(2), sample_time=0.01, horizon=20)

@@ -95,3 +95,21 @@ def test_the_exact_model_on_a_no_backlash_plant_swings_up(tmp_path):
     oracle = run_controller(SwingUp(config), run, oracle="oracle")
     assert_close([e.cost for e in oracle["episodes"]],
                  [e.cost for e in result["episodes"]], rtol=1e-9)
+
+
+def test_the_exact_model_swings_up_on_a_coarse_grid_and_steps_are_timed_against_the_period(
+        tmp_path):
+    """The same closed loop on 60 graded intervals for the 3.5 s horizon (20 of 0.01 s):
+    warm starts shifted along the grid, θ at the interval midpoints, planned controls
+    resampled from it."""
+    run = write_constant_run(tmp_path / "exact", PENDULUM, exact_no_backlash_theta())
+    config = replace(SwingUpConfig(), backlash_deg=None, n_episodes=2, episode_s=6.0,
+                     coarse_nodes=60)
+    result = run_controller(SwingUp(config), run)
+    summary, episodes = result["summary"], result["episodes"]
+    assert summary["success_rate"] == 1.0, [e.score for e in episodes]
+    assert summary["solver_failure_rate"] == 0.0
+    steps = np.concatenate([e.solve_ms + e.inference_ms for e in episodes])
+    assert summary["over_period_step_fraction"] == np.mean(steps > 10.0)
+    assert summary["step_ms_p95"] == np.percentile(steps, 95)
+    assert all(e.period_ms == 10.0 for e in episodes)

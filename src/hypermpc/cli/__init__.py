@@ -208,7 +208,9 @@ def control(ctx, system, run_dir, out_dir, episodes, seed, oracle, data_path, fo
                f"success {100 * s['success_rate']:.0f} %, solver failures in "
                f"{100 * s['solver_failure_rate']:.0f} % of episodes "
                f"({100 * s['failed_step_fraction']:.1f} % of steps), solve "
-               f"{s['solve_ms_median']:.2f} ms median; wrote {out / 'control.json'} and "
+               f"{s['solve_ms_median']:.2f} ms median (p95 {s['solve_ms_p95']:.2f}), "
+               f"{100 * s['over_period_step_fraction']:.1f} % of steps over the control "
+               f"period; wrote {out / 'control.json'} and "
                f"{', '.join(report['figures'])}")
 
 if __name__ == "__main__":

@@ -17,6 +17,11 @@ def fmt(value, spec: str = ".4g") -> str:
     return "—" if value is None else format(value, spec)
 
 
+def _over_period(m: dict) -> str:
+    value = m.get("over_period_step_fraction")  # absent from results of older versions
+    return "–" if value is None else f"{100 * value:.1f}"
+
+
 def _pct(value) -> str:
     return "–" if value is None else f"{100 * value:.0f}"
 
@@ -101,10 +106,13 @@ def _closed_loop(task: ClosedLoop, key: str, payload: dict) -> list[str]:
     lines += ["Settings: " + ", ".join(f"{k} = {v}" for k, v in settings.items()) + ". Cost, "
               "success and failure as the task defines them (mean ± std over the episodes; a "
               "solver failure is an episode with at least one failed solve, after which the "
-              "shifted previous plan is applied); times per control step on this machine.", ""]
+              "shifted previous plan is applied); times per control step on this machine; "
+              "over the period: steps whose inference and solve took longer than the control "
+              "period.", ""]
     lines += ["| controller | cost | success [%] | solver failure [% episodes] | failed steps "
-              "[%] | solve [ms] median (p95) | inference [ms] | paper cost | paper success "
-              "[%] | paper failure [%] |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "[%] | solve [ms] median (p95) | inference [ms] | over the period [% steps] | "
+              "paper cost | paper success [%] | paper failure [%] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in rows.items():
         paper = task.paper.get(name, {})
         lines.append(
@@ -112,8 +120,14 @@ def _closed_loop(task: ClosedLoop, key: str, payload: dict) -> list[str]:
             f"{_pct(m['success_rate'])} | {_pct(m['solver_failure_rate'])} | "
             f"{100 * m['failed_step_fraction']:.1f} | {m['solve_ms_median']:.2f} "
             f"({m['solve_ms_p95']:.1f}) | {m['inference_ms_median']:.3f} | "
-            f"{paper.get('cost') or '–'} | {_pct(paper.get('success'))} | "
+            f"{_over_period(m)} | {paper.get('cost') or '–'} | {_pct(paper.get('success'))} | "
             f"{_pct(paper.get('failures'))} |")
+    budget = {n: m["over_budget_step_fraction"] for n, m in rows.items()
+              if m.get("over_budget_step_fraction")}
+    if budget:
+        lines += ["", "Steps whose QP stopped at the iteration budget (counted as failed "
+                  "steps): " + ", ".join(f"`{n}` {100 * f:.2f} %" for n, f in budget.items())
+                  + "."]
     order = sorted(rows, key=lambda n: (-rows[n]["success_rate"], rows[n]["cost_mean"]))
     lines += ["", "Ranking by success rate (then cost): "
               + " > ".join(f"`{n}` ({_pct(rows[n]['success_rate'])} %)" for n in order) + ".",

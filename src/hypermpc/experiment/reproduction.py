@@ -177,8 +177,8 @@ def _train_cost(preset: Preset, name: str) -> float:
 def _control_cost(settings) -> float:
     """A rough run time of one controller's episodes (s), only to order the jobs."""
     steps = getattr(settings, "episode_s", 10.0) / getattr(settings, "dt", 0.01)
-    return (3.5e-5 * getattr(settings, "n_episodes", 10) * steps
-            * getattr(settings, "n_nodes", 100))
+    nodes = getattr(settings, "coarse_nodes", None) or getattr(settings, "n_nodes", 100)
+    return 3.5e-5 * getattr(settings, "n_episodes", 10) * steps * nodes
 
 
 def _jobs(system: System, preset: Preset, out: Path, data_path: Path, seed: int,
@@ -331,7 +331,8 @@ def _reporter(log):
                 f"{100 * s['success_rate']:.0f} %, solver failures in "
                 f"{100 * s['solver_failure_rate']:.0f} % of episodes, solve "
                 f"{s['solve_ms_median']:.2f} ms (p95 {s['solve_ms_p95']:.2f}), inference "
-                f"{s['inference_ms_median']:.3f} ms ({outcome.seconds:.0f} s)")
+                f"{s['inference_ms_median']:.3f} ms, {100 * s['over_period_step_fraction']:.1f}"
+                f" % of steps over the period ({outcome.seconds:.0f} s)")
     return report
 
 
@@ -443,8 +444,7 @@ def _timing(outcomes: dict, where: str, t_start: float, t_data: float, t_pool: f
     now = time.perf_counter()
     return {"total_s": now - t_start, "data_s": t_data - t_start, "pool_s": t_pool - t_data,
             "evaluation_s": evaluation_s, "report_s": now - t_pool - evaluation_s,
-            "executor": where,
-            "jobs_s": {n: o.seconds for n, o in outcomes.items() if o.ok},
+            "executor": where, "jobs_s": {n: o.seconds for n, o in outcomes.items() if o.ok},
             "cpu_s": sum(u.ru_utime + u.ru_stime for u in usage),
             "cpu_count": os.cpu_count(), "load_average_1_5_15": list(os.getloadavg())}
 

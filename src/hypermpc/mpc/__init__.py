@@ -6,6 +6,7 @@ them never rebuilds anything and costs the same as constant parameters.
 
 from hypermpc.mpc.buffers import HistoryBuffer, planned_controls
 from hypermpc.mpc.controller import HyperMPC, PredictorParameters, StepInfo
+from hypermpc.mpc.grid import graded_intervals
 from hypermpc.mpc.ocp import OCP
 from hypermpc.mpc.solver import (
     METHODS,
@@ -17,5 +18,5 @@ from hypermpc.mpc.solver import (
 )
 
 __all__ = ["HistoryBuffer", "planned_controls", "HyperMPC", "PredictorParameters", "StepInfo",
-           "OCP", "Plan", "SolveStatus", "MPCSolveError",
+           "OCP", "graded_intervals", "Plan", "SolveStatus", "MPCSolveError",
            "MPCSolver", "build_solver", "METHODS"]

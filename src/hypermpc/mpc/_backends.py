@@ -103,7 +103,8 @@ class GaussNewtonSQP:
     def __init__(self, ocp: OCP, max_iter: int, tol: float, must_converge: bool,
                  qp_solver: str = "hpipm", qp_options: dict | None = None,
                  hessian_regularisation: float = 0.0, qp_accept_tol: float = 0.0,
-                 qp_retry: dict | bool = True, compile: bool = True):
+                 qp_retry: dict | bool = True, compile: bool = True,
+                 qp_budget: int | None = None):
         if max_iter < 1:
             raise ValueError(f"max_iter must be >= 1, got {max_iter}")
         if hessian_regularisation < 0:
@@ -115,6 +116,13 @@ class GaussNewtonSQP:
         if not qp_accept_tol >= 0:
             raise ValueError(f"qp_accept_tol must be >= 0 (0: never accept an unconverged QP "
                              f"step), got {qp_accept_tol}")
+        if qp_budget is not None and (isinstance(qp_budget, bool) or not isinstance(
+                qp_budget, int | np.integer) or qp_budget < 1):
+            raise ValueError(f"qp_budget must be a number of QP iterations >= 1 (None: no "
+                             f"budget), got {qp_budget!r}")
+        if qp_budget is not None and qp_solver != "hpipm":
+            raise ValueError("qp_budget needs qp_solver='hpipm' (its iteration limit)")
+        self.budget = None if qp_budget is None else int(qp_budget)
         self.max_iter, self.tol, self.must_converge = max_iter, tol, must_converge
         self.accept_tol = qp_accept_tol
         tr = ocp.transcription
@@ -133,6 +141,9 @@ class GaussNewtonSQP:
             options.update(N=n, nx=[ocp.nx] * (n + 1), nu=[ocp.nu + ocp.n_soft] * n + [0],
                            ng=list(tr.ng), **HPIPM_DEFAULTS)
         options.update(qp_options or {})
+        if self.budget is not None:  # the budget is the QP's iteration limit, with no retry
+            options["hpipm"] = {**options.get("hpipm", {}), "iter_max": self.budget}
+            qp_retry = False
         self.inf = float(options.get("inf", 1e8)) if qp_solver == "hpipm" else np.inf
         structure = {"h": h_sparsity, "a": a_sparsity}
         self.qp = ca.conic("mpc_qp", qp_solver, structure, options)
@@ -191,12 +202,20 @@ class GaussNewtonSQP:
                         sol, residual = retry, retry_residual
             except RuntimeError as err:  # CasADi's input checks (e.g. lbx > ubx)
                 return w, "solver_failure", it, counts, last_line(err)
+            step = np.asarray(sol["x"]).ravel()
             if not converged:
+                if self.budget is not None and words == HPIPM_STATUS[1] \
+                        and not residual <= self.accept_tol:
+                    if not np.isfinite(step).all():
+                        return w, "non_finite", it, counts, "NaN or inf in the QP step"
+                    # the step the QP reached within its budget: the best this call has
+                    return w + step, "over_budget", it, counts, (
+                        f"QP stopped at its budget of {self.budget} iterations (KKT residual "
+                        f"{residual:.1e}); its iterate was taken")
                 if not residual <= self.accept_tol:
                     return w, "solver_failure", it, counts, (
                         f"QP solver failed: {words} (KKT residual {residual:.1e})")
                 counts["inexact"] += 1
-            step = np.asarray(sol["x"]).ravel()
             if not np.isfinite(step).all():
                 return w, "non_finite", it, counts, "NaN or inf in the QP step"
             w = w + step

@@ -45,16 +45,23 @@ def _stage_functions(ocp: OCP, regularisation: float) -> tuple[ca.Function, ca.F
     xv, th = ca.SX.sym("xv", nx + nv), ca.SX.sym("theta", p)
     r, x_next, soft_on = ca.SX.sym("r", nx), ca.SX.sym("x_next", nx), ca.SX.sym("soft_on")
     x, u, s = xv[:nx], xv[nx:nx + nu], xv[nx + nu:]
+    # a uniform grid bakes its interval in; a non-uniform one takes it as an input per stage
+    h = ca.SX.sym("h") if not ocp.uniform else float(ocp.intervals[0])
     cost = ocp.stage_cost(x, u, r)
+    if ocp.cost_per_second:
+        cost = h * cost
     if ns:
         cost = cost + soft_on * (ocp.soft_l1 * ca.sum1(s) + ocp.soft_l2 * ca.sumsqr(s))
     hessian, gradient = ca.hessian(cost, xv)
     if regularisation > 0:
         hessian = hessian + regularisation * ca.SX.eye(nx + nv)
-    x_plus = ocp.discrete_dynamics(x, u, th)
+    if ocp.uniform:
+        x_plus, inputs = ocp.discrete_dynamics(x, u, th), [xv, th, r, x_next, soft_on]
+    else:
+        x_plus, inputs = ocp.interval_dynamics(x, u, th, h), [xv, th, r, x_next, soft_on, h]
     soft = list(ocp.soft_states)
     con = ca.vertcat(x[soft] + s, x[soft] - s) if ns else ca.SX(0, 1)
-    stage = ca.Function("hypermpc_stage", [xv, th, r, x_next, soft_on],
+    stage = ca.Function("hypermpc_stage", inputs,
                         [x_plus - x_next, ca.jacobian(x_plus, xv), gradient,
                          ca.densify(hessian), con])
     xn, rn = ca.SX.sym("x", nx), ca.SX.sym("r", nx)
@@ -88,8 +95,9 @@ def build_linearisation(ocp: OCP, regularisation: float = 0.0, compile: bool = T
     x_n = w[n_w - nx:]
     x_next = ca.horzcat(body[:nx, 1:], x_n) if n > 1 else x_n
     soft_on = ca.DM([[1.0 if ns and k >= ocp.soft_from_node else 0.0 for k in range(n)]])
-    gaps, jac, grad, hess, con = stage.map(n)(
-        body, theta if rows == n else ca.repmat(theta, 1, n), x_ref[:, :n], x_next, soft_on)
+    args = [body, theta if rows == n else ca.repmat(theta, 1, n), x_ref[:, :n], x_next,
+            soft_on] + ([] if ocp.uniform else [ca.DM(ocp.intervals[None])])
+    gaps, jac, grad, hess, con = stage.map(n)(*args)
     grad_n, hess_n = terminal(x_n, x_ref[:, n])
 
     hessian = ca.diagcat(*ca.horzsplit(hess, nx + nv), hess_n)

@@ -83,29 +83,43 @@ class HistoryBuffer:
         return self._controls.copy()
 
 
-def planned_controls(plan: np.ndarray, plan_dt: float, n_samples: int, sample_dt: float,
+def planned_controls(plan: np.ndarray, plan_dt, n_samples: int, sample_dt: float,
                      shift: int = 1) -> np.ndarray:
     """HyperPM's planned controls from the previous MPC plan.
 
     Args:
         plan: ``[M, nu]`` planned controls (or control-like states, e.g. the torque column
             of the pendulum MPC's state plan) at times ``k·plan_dt`` of the previous solve.
-        plan_dt: the MPC's node spacing, s.
+        plan_dt: the MPC's node spacing, s, or its ``[M]`` interval lengths (a non-uniform
+            grid: row ``k`` is at the start of interval ``k``; the shift is by whole
+            intervals).
         n_samples: ``H``, the number of planned-control samples HyperPM was trained with.
         sample_dt: the training sample time, s.
         shift: steps the plan is advanced (Algorithm 1: 1, the first control was applied).
 
     Returns:
         ``[H, nu]`` values at ``t_j = j·sample_dt`` of the current horizon, i.e. at
-        ``shift·plan_dt + t_j`` of the previous plan, linearly interpolated and held at the
-        plan's last value beyond its end.
+        ``shift·plan_dt + t_j`` of the previous plan (on a non-uniform grid: the end of its
+        first ``shift`` intervals ``+ t_j``), linearly interpolated and held at the plan's
+        last value beyond its end.
     """
     plan = np.asarray(plan, dtype=float)
     if plan.ndim == 1:
         plan = plan[:, None]
     if plan.shape[0] < 1:
         raise ValueError("the plan is empty")
-    source = np.arange(plan.shape[0]) * plan_dt
-    target = shift * plan_dt + np.arange(n_samples) * sample_dt
+    steps = np.asarray(plan_dt, dtype=float)
+    if steps.ndim and steps.shape != (plan.shape[0],):
+        raise ValueError(f"plan_dt: expected one step or {plan.shape[0]} interval lengths "
+                         f"(one per plan row), got shape {steps.shape}")
+    if steps.ndim and np.all(steps == steps[0]):
+        steps = steps[0]  # a uniform grid: the same times to the last bit as one step
+    if steps.ndim == 0:
+        source = np.arange(plan.shape[0]) * float(steps)
+        start = shift * float(steps)
+    else:
+        source = np.concatenate([[0.0], np.cumsum(steps)[:-1]])
+        start = float(np.sum(steps[:shift]))
+    target = start + np.arange(n_samples) * sample_dt
     return np.stack([np.interp(target, source, plan[:, c]) for c in range(plan.shape[1])],
                     axis=-1)

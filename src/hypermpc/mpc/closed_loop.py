@@ -178,11 +178,15 @@ class EpisodeResult:
         hidden: the plant's hidden signals, each ``[T + 1]`` (row ``t`` before step ``t``).
         theta: ``[T, P]`` θ of the first MPC interval at each step.
         score: the task's judgement.
-        failed_steps: steps whose solve failed (the shifted previous plan was applied).
+        failed_steps: steps whose solve failed (the shifted previous plan was applied, or
+            over the QP budget the QP's iterate).
         solve_ms, inference_ms: ``[T]`` per-step times.
         statuses: failure messages and how often each occurred.
         inexact_steps: steps that took an unconverged but KKT-checked QP step.
         retried_steps: steps whose QP was solved a second time with the retry settings.
+        over_budget_steps: steps whose QP stopped at the solver's ``qp_budget``.
+        period_ms: the control period, ms (a step over it — inference and solve — would
+            miss its deadline on a real system).
     """
 
     x0: np.ndarray
@@ -197,6 +201,13 @@ class EpisodeResult:
     statuses: dict = field(default_factory=dict)
     inexact_steps: int = 0
     retried_steps: int = 0
+    over_budget_steps: int = 0
+    period_ms: float = float("nan")
+
+    @property
+    def over_period_steps(self) -> int:
+        """Steps whose inference and solve together took longer than the control period."""
+        return int(np.sum(self.solve_ms + self.inference_ms > self.period_ms))
 
     @property
     def cost(self) -> float:
@@ -217,7 +228,7 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial) -> Epis
     states, hidden, thetas = [], [], []
     applied = np.zeros((T, last.shape[0]))
     solve_ms, inference_ms = np.zeros(T), np.zeros(T)
-    failed, inexact, retried, statuses = 0, 0, 0, {}
+    failed, inexact, retried, over_budget, statuses = 0, 0, 0, 0, {}
     for t in range(T):
         x = task.mpc_state(obs, last)
         states.append(x)
@@ -229,6 +240,7 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial) -> Epis
         solve_ms[t], inference_ms[t] = info.solve_s * 1e3, info.inference_s * 1e3
         inexact += info.status.inexact_qp > 0
         retried += info.status.qp_retries > 0
+        over_budget += info.status.status == "over_budget"
         if not info.status.success:
             failed += 1
             statuses[info.status.message] = statuses.get(info.status.message, 0) + 1
@@ -241,7 +253,7 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial) -> Epis
     signals = {k: np.array([h[k] for h in hidden], dtype=float) for k in hidden[0]}
     return EpisodeResult(initial, states, applied, signals, np.asarray(thetas),
                          task.score(states, applied), failed, solve_ms, inference_ms,
-                         statuses, inexact, retried)
+                         statuses, inexact, retried, over_budget, task.period * 1e3)
 
 
 def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str | None = None
@@ -265,7 +277,7 @@ def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str |
     if oracle is not None:
         parameters = task.oracle(oracle, np.asarray(predictor.theta_const, dtype=float), plant)
     else:
-        parameters = PredictorParameters(predictor, n_nodes=ocp.n_nodes, dt=ocp.dt,
+        parameters = PredictorParameters(predictor, n_nodes=ocp.n_nodes, dt=ocp.intervals,
                                          sample_time=config.sample_time,
                                          horizon=config.horizon)
     controller = HyperMPC(solver, parameters, history_length=config.history,
@@ -327,6 +339,9 @@ def summarise(episodes: list[EpisodeResult]) -> dict:
         "failed_step_fraction": float(sum(e.failed_steps for e in episodes) / steps),
         "inexact_qp_step_fraction": float(sum(e.inexact_steps for e in episodes) / steps),
         "qp_retry_step_fraction": float(sum(e.retried_steps for e in episodes) / steps),
+        "over_budget_step_fraction": float(sum(e.over_budget_steps for e in episodes) / steps),
+        "over_period_step_fraction": float(sum(e.over_period_steps for e in episodes) / steps),
+        "step_ms_p95": float(np.percentile(solve + inference, 95)),
         "solve_ms_median": float(np.median(solve)),
         "solve_ms_p95": float(np.percentile(solve, 95)),
         "inference_ms_median": float(np.median(inference)),

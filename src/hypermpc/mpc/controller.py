@@ -36,24 +36,33 @@ class PredictorParameters:
     """A trained predictor as the MPC's parameter source.
 
     θ_k is held over MPC interval ``k`` (see :mod:`hypermpc.mpc.ocp`), so the trajectory is
-    sampled at the interval midpoints ``(k + ½)·dt`` — the best constant over the interval.
+    sampled at the interval midpoints ``t_k + ½·h_k`` — the best constant over the interval
+    (HyperPM's B-spline is a function of time, so any grid works).
     Past the trained horizon ``(H − 1)·sample_time`` the parameters return to θ_const.
 
     Args:
         predictor: a trained :class:`~hypermpc.predictors.Predictor`.
         n_nodes: the MPC's ``N``.
-        dt: the MPC's interval, s (may differ from the training sample time).
+        dt: the MPC's interval, s (may differ from the training sample time), or its ``N``
+            interval lengths (a non-uniform grid, :attr:`OCP.intervals`).
         sample_time: the training sample time, s.
         horizon: ``H``, predicted samples per training window (planned controls length).
     """
 
-    def __init__(self, predictor, *, n_nodes: int, dt: float, sample_time: float,
+    def __init__(self, predictor, *, n_nodes: int, dt, sample_time: float,
                  horizon: int):
         from hypermpc.predictors.inference import parameter_trajectory_fn
 
         self.predictor = predictor
         self.horizon = horizon
-        times = (np.arange(n_nodes) + 0.5) * dt
+        steps = np.asarray(dt, dtype=float)
+        if steps.ndim and steps.shape != (n_nodes,):
+            raise ValueError(f"dt: expected one step or n_nodes = {n_nodes} interval lengths, "
+                             f"got shape {steps.shape}")
+        if steps.ndim and np.all(steps == steps[0]):
+            steps = steps[0]  # a uniform grid: the same times to the last bit as one step
+        times = ((np.arange(n_nodes) + 0.5) * float(steps) if steps.ndim == 0
+                 else np.cumsum(steps) - 0.5 * steps)
         self._fn = parameter_trajectory_fn(predictor, times, (horizon - 1) * sample_time)
         self._dtype = np.asarray(predictor.theta_const).dtype
 
@@ -133,7 +142,7 @@ class HyperMPC:
         plan = self.solver.last_plan
         if plan is None:
             return np.zeros((self.planned_length, self.nu))
-        return planned_controls(self.plan_controls(plan), self.solver.ocp.dt,
+        return planned_controls(self.plan_controls(plan), self.solver.ocp.intervals,
                                 self.planned_length, self.sample_time, shift=1)
 
     def step(self, x0, x_ref) -> tuple[Plan, StepInfo]:

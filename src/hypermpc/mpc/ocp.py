@@ -5,21 +5,26 @@ built into a solver once by :func:`hypermpc.mpc.build_solver`, which is then cal
 times with new initial states, parameter trajectories and references.
 
 Transcription (shared by every solver method): direct multiple shooting with ``N =
-n_nodes`` intervals of length ``dt``, one RK4 step per interval of the *same* model
-definition used in training (:meth:`DynamicsModel.f_casadi` through
-:func:`hypermpc.integrate.rk4_step`), the control held over the interval (zero-order hold).
+n_nodes`` intervals of length ``dt`` — one length, or one per interval (a non-uniform
+grid, e.g. :func:`~hypermpc.mpc.grid.graded_intervals`: fine near the present, coarse
+toward the end of the horizon) — one RK4 step per interval of the *same* model definition
+used in training (:meth:`DynamicsModel.f_casadi` through :func:`hypermpc.integrate.rk4_step`),
+the control held over the interval (zero-order hold). The controller applies the first interval's
+control, so the first interval is the control period; the warm start of the next step is
+the plan one first interval later (:meth:`OCP.shift`).
 
 Parameter timing in the MPC: θ_k is held constant over interval ``k`` (the RK4 step ``k``
 uses θ_k at its start, midpoint and end). Training samples θ at each step's start, midpoint
 and end (SPEC §5); with the MPC step equal to the training step the difference is the
 variation of θ within one step, which the B-spline parameter trajectory keeps small. To feed
-a HyperPM trajectory, sample it at the interval starts ``t_k = k·dt`` (or midpoints).
+a HyperPM trajectory, sample it at the interval starts ``t_k`` (or midpoints).
 
-Objective: ``Σ_{k<N} ℓ(x_k, u_k, x_ref_k) + ℓ_N(x_N, x_ref_N)``, with no ``dt`` scaling (put
-``dt`` into ``ℓ`` if a time-integral cost is wanted). Node 0 is fixed to the measured state
-``x0``; the state box applies at nodes ``1 … N`` (as in acados, so that a measured state
-slightly outside the box does not make the problem infeasible), the control box at every
-interval.
+Objective: ``Σ_{k<N} ℓ(x_k, u_k, x_ref_k) + ℓ_N(x_N, x_ref_N)``, with no ``dt`` scaling;
+``cost_per_second=True`` weights stage ``k`` by its interval length ``h_k`` (a time
+integral ``∫ℓ dt``, which keeps its meaning on a non-uniform grid). Node 0 is fixed to the
+measured state ``x0``; the state box applies at nodes ``1 … N`` (as in acados, so that a
+measured state slightly outside the box does not make the problem infeasible), the control
+box at every interval.
 
 Soft state bounds (``soft_states``): the box of those states becomes ``lb − s_k ≤ x_k ≤ ub
 + s_k`` with a slack ``s_k ≥ 0`` per soft state and node, penalised by ``soft_l1·s_k +
@@ -46,6 +51,7 @@ import numpy as np
 
 from hypermpc.integrate import rk4_step
 from hypermpc.models._base import DynamicsModel
+from hypermpc.mpc.grid import shifted_plan
 
 __all__ = ["OCP"]
 
@@ -92,7 +98,8 @@ class OCP:
     Attributes:
         model: the analytic model ``ẋ = f(x, u, θ)``.
         n_nodes: number of shooting intervals ``N`` (the plan has ``N + 1`` states).
-        dt: interval length in seconds (one RK4 step per interval).
+        dt: interval length in seconds, or ``N`` lengths (a non-uniform grid); one RK4
+            step per interval. The first interval is the control period.
         stage_cost: ``ℓ(x [nx], u [nu], x_ref [nx]) -> scalar`` CasADi expression. The
             real-time solvers use its Hessian as the Gauss–Newton Hessian, so it should be
             convex in ``(x, u)`` (e.g. quadratic).
@@ -107,11 +114,12 @@ class OCP:
             the QP's Riccati recursion needs a positive definite Hessian in the slacks).
         soft_from_node: first node with a soft box (nodes ``1 … soft_from_node − 1`` keep the
             hard box, e.g. 2 keeps the state the first control reaches within bounds).
+        cost_per_second: True: stage ``k``'s cost is ``h_k · ℓ`` (a time integral).
     """
 
     model: DynamicsModel
     n_nodes: int
-    dt: float
+    dt: Any
     stage_cost: StageCost = field(repr=False)
     terminal_cost: TerminalCost = field(repr=False)
     x_lower: Any = None
@@ -123,6 +131,7 @@ class OCP:
     soft_l1: float = 1e3
     soft_l2: float = 1e3
     soft_from_node: int = 1
+    cost_per_second: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, DynamicsModel):
@@ -131,8 +140,7 @@ class OCP:
                 or self.n_nodes < 1:
             raise ValueError(f"OCP.n_nodes must be a positive integer (the number of shooting "
                              f"intervals N), got {self.n_nodes!r}")
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"OCP.dt must be a positive finite step in seconds, got {self.dt!r}")
+        self._check_grid()
         nx, nu = self.model.nx, self.model.nu
         for name, size, default in (("x_lower", nx, -np.inf), ("x_upper", nx, np.inf),
                                     ("u_lower", nu, -np.inf), ("u_upper", nu, np.inf)):
@@ -154,6 +162,29 @@ class OCP:
         x, u, r = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("x_ref", nx)
         _check_scalar_cost(self.stage_cost, (x, u, r), "stage_cost")
         _check_scalar_cost(self.terminal_cost, (x, r), "terminal_cost")
+
+    def _check_grid(self) -> None:
+        try:
+            h = np.array(self.dt, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"OCP.dt must be a step in seconds or {self.n_nodes} interval "
+                             f"lengths, got {self.dt!r}") from None
+        if h.ndim == 0:
+            if not (np.isfinite(h) and h > 0):
+                raise ValueError(f"OCP.dt must be a positive finite step in seconds, got "
+                                 f"{self.dt!r}")
+            object.__setattr__(self, "dt", float(h))
+            h = np.full(self.n_nodes, float(h))
+        else:
+            if h.shape != (self.n_nodes,):
+                raise ValueError(f"OCP.dt: expected one step or n_nodes = {self.n_nodes} "
+                                 f"interval lengths, got shape {h.shape}")
+            if not (np.isfinite(h).all() and (h > 0).all()):
+                raise ValueError("OCP.dt: every interval length must be positive and finite")
+            h.setflags(write=False)
+            object.__setattr__(self, "dt", h)
+        h.setflags(write=False)
+        object.__setattr__(self, "_intervals", h)
 
     def _check_soft(self) -> None:
         nx, names = self.model.nx, self.model.state_names
@@ -206,21 +237,77 @@ class OCP:
         """Rows of θ the problem takes: ``N`` with stage parameters, else 1."""
         return self.n_nodes if self.stage_parameters else 1
 
+    # --- the grid ------------------------------------------------------------------------
+    @property
+    def intervals(self) -> np.ndarray:
+        """``[N]`` interval lengths, s (read-only)."""
+        return self._intervals
+
+    @property
+    def uniform(self) -> bool:
+        """True when every interval has the same length (``dt`` given as one step, or a
+        sequence of equal lengths)."""
+        h = self._intervals
+        return bool(np.all(h == h[0]))
+
+    @property
+    def horizon(self) -> float:
+        """The horizon's length, s."""
+        return float(self._intervals.sum())
+
+    @property
+    def node_times(self) -> np.ndarray:
+        """``[N + 1]`` times of the nodes from the present, s (``t_0 = 0``)."""
+        return np.concatenate([[0.0], np.cumsum(self._intervals)])
+
+    def shift(self, plan):
+        """The plan one control period (the first interval) later: the warm start of the next
+        step. On a uniform grid the plan moves by one node (the last state and control
+        repeated); otherwise the states are interpolated linearly at ``t_k + h_0`` and each
+        interval takes the control the plan applies at its start (both held past the end)."""
+        if self.uniform:
+            return plan.shifted()
+        return shifted_plan(plan, self._intervals)
+
     # --- dynamics ------------------------------------------------------------------------
     @cached_property
-    def discrete_dynamics(self) -> ca.Function:
-        """``F(x [nx], u [nu], θ [P]) -> x⁺ [nx]``: one RK4 step of ``dt``, θ held over it."""
+    def interval_dynamics(self) -> ca.Function:
+        """``F(x [nx], u [nu], θ [P], h) -> x⁺ [nx]``: one RK4 step of ``h``, θ held over it."""
         x = ca.SX.sym("x", self.nx)
         u = ca.SX.sym("u", self.nu)
         th = ca.SX.sym("theta", self.n_params)
-        x_next = rk4_step(self.model.f_casadi, x, u, th, th, th, self.dt)
+        h = ca.SX.sym("h")
+        x_next = rk4_step(self.model.f_casadi, x, u, th, th, th, h)
+        return ca.Function(f"{self.model.name}_rk4_h", [x, u, th, h], [x_next],
+                           ["x", "u", "theta", "h"], ["x_next"])
+
+    @cached_property
+    def discrete_dynamics(self) -> ca.Function:
+        """``F(x [nx], u [nu], θ [P]) -> x⁺ [nx]``: one RK4 step of the first interval (the
+        control period; every interval on a uniform grid), θ held over it."""
+        x = ca.SX.sym("x", self.nx)
+        u = ca.SX.sym("u", self.nu)
+        th = ca.SX.sym("theta", self.n_params)
+        x_next = rk4_step(self.model.f_casadi, x, u, th, th, th, float(self._intervals[0]))
         return ca.Function(f"{self.model.name}_rk4", [x, u, th], [x_next],
                            ["x", "u", "theta"], ["x_next"])
+
+    def stage_step(self, k: int, x, u, theta):
+        """The state after interval ``k`` from ``x`` (CasADi), the interval's own length."""
+        if self.uniform:
+            return self.discrete_dynamics(x, u, theta)
+        return self.interval_dynamics(x, u, theta, float(self._intervals[k]))
+
+    def stage_weight(self, k: int) -> float:
+        """The factor of stage ``k``'s cost: ``h_k`` with ``cost_per_second``, else 1."""
+        return float(self._intervals[k]) if self.cost_per_second else 1.0
 
     @cached_property
     def _simulator(self) -> ca.Function:
         # mapaccum: one CasADi call for the whole horizon instead of N Python-level calls.
-        return self.discrete_dynamics.mapaccum("simulate", self.n_nodes)
+        if self.uniform:
+            return self.discrete_dynamics.mapaccum("simulate", self.n_nodes)
+        return self.interval_dynamics.mapaccum("simulate", self.n_nodes)
 
     def theta_stages(self, theta, where: str = "theta") -> np.ndarray:
         """Validate θ and return it as ``[N, P]`` (``[P]`` is held over the horizon).
@@ -258,7 +345,8 @@ class OCP:
         x0 = np.asarray(x0, dtype=float).reshape(self.nx)
         u = np.asarray(controls, dtype=float).reshape(self.n_nodes, self.nu)
         th = self.theta_stages(theta)
-        traj = np.asarray(self._simulator(x0, u.T, th.T)).T
+        args = (x0, u.T, th.T) if self.uniform else (x0, u.T, th.T, self._intervals[None])
+        traj = np.asarray(self._simulator(*args)).T
         return np.vstack([x0[None], traj])
 
     # --- transcription -------------------------------------------------------------------
@@ -310,18 +398,18 @@ class _Transcription:
         ss = [ca.SX.sym(f"s_{k}", ns) for k in range(n)]
         theta = ca.SX.sym("theta", p, ocp.n_theta_rows)
         x_ref = ca.SX.sym("x_ref", nx, n + 1)
-        step = ocp.discrete_dynamics
         gaps, rows, g_lower, g_upper, ng = [], [], [], [], []
         objective = 0
         lower, upper = ocp.x_lower[soft], ocp.x_upper[soft]
         for k in range(n):
             th = theta[:, k if ocp.stage_parameters else 0]
-            gap = step(xs[k], us[k], th) - xs[k + 1]
+            gap = ocp.stage_step(k, xs[k], us[k], th) - xs[k + 1]
             gaps.append(gap)
             rows.append(gap)
             g_lower.append(np.zeros(nx))
             g_upper.append(np.zeros(nx))
-            objective += ocp.stage_cost(xs[k], us[k], x_ref[:, k])
+            cost = ocp.stage_cost(xs[k], us[k], x_ref[:, k])
+            objective += ocp.stage_weight(k) * cost if ocp.cost_per_second else cost
             soft_node = ns > 0 and k >= ocp.soft_from_node
             if soft_node:
                 x_soft = xs[k][soft]

@@ -32,6 +32,12 @@ A QP that does not converge is solved once more with careful settings (``qp_retr
 default HPIPM's ``robust`` mode with 100 iterations) before the call counts as failed; a
 failed QP's message carries the KKT residual of the point the QP solver stopped at.
 
+A per-step budget (``qp_budget``, ``"rti"``/``"sqp"``): at most that many HPIPM iterations
+per QP and no retry, so a step's QP time is bounded. A QP stopped by the budget (and not
+acceptable under ``qp_accept_tol``) gives its iterate as the plan with the status
+``"over_budget"``: the controller applies the best step it has, and the call counts as a
+failure in the results (``success`` False).
+
 ``qp_accept_tol`` (``"rti"``/``"sqp"``, default 0: off) accepts a QP step that the QP solver
 did not declare converged (HPIPM's iteration or step-length limit) when its relative KKT
 residual, checked here, is at most this value; such calls count ``SolveStatus.inexact_qp``.
@@ -98,8 +104,9 @@ class SolveStatus:
 
     Attributes:
         success: True when the returned plan is a new solution.
-        status: ``"success"``, ``"iteration_limit"``, ``"infeasible"``, ``"non_finite"``
-            or ``"solver_failure"``.
+        status: ``"success"``, ``"iteration_limit"``, ``"infeasible"``, ``"non_finite"``,
+            ``"solver_failure"`` or ``"over_budget"`` (a QP stopped at ``qp_budget``
+            iterations: the plan is its iterate, ``success`` is False).
         iterations: SQP iterations (``"rti"``/``"sqp"``) or IPOPT iterations.
         solve_time_s: wall time of the whole call in seconds.
         message: the underlying solver's own words.
@@ -136,9 +143,9 @@ class MPCSolveError(RuntimeError):
 
 
 _OPTIONS = {"rti": {"max_iter", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol", "qp_retry", "compile"},
+                    "qp_accept_tol", "qp_retry", "compile", "qp_budget"},
             "sqp": {"max_iter", "tol", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol", "qp_retry", "compile"},
+                    "qp_accept_tol", "qp_retry", "compile", "qp_budget"},
             "ipopt": {"ipopt_options"}}
 
 
@@ -252,13 +259,14 @@ class MPCSolver:
             theta: ``[N, P]`` stage-wise parameters θ_0 … θ_{N−1} (θ_k held over interval
                 ``k``) or ``[P]`` held over the horizon.
             x_ref: ``[N + 1, nx]`` reference per node or ``[nx]`` for all nodes.
-            warm_start: initial guess; None uses the previous plan shifted by one step (the
-                real-time warm start), or :meth:`cold_start` on the first call. A guess with
-                NaN/inf is replaced by :meth:`cold_start` (``status.cold_start``).
+            warm_start: initial guess; None uses the previous plan one control period later
+                (:meth:`OCP.shift`, the real-time warm start), or :meth:`cold_start` on the
+                first call. A guess with NaN/inf is replaced by :meth:`cold_start`
+                (``status.cold_start``).
 
         Returns:
-            ``(plan, status)``. On failure ``plan`` is the warm start that was used; the plan
-            is always finite.
+            ``(plan, status)``. On failure ``plan`` is the warm start that was used (over
+            the QP budget: the QP's iterate); the plan is always finite.
 
         Raises:
             ValueError: inputs of the wrong shape or with NaN/inf.
@@ -271,7 +279,7 @@ class MPCSolver:
                              f"{list(self.ocp.model.state_names)}, got {x0!r}")
         theta_vec, x_ref_vec = self._theta_vector(theta), self._x_ref_vector(x_ref)
         if warm_start is None:
-            warm_start = (self.last_plan.shifted() if self.last_plan is not None
+            warm_start = (self.ocp.shift(self.last_plan) if self.last_plan is not None
                           else self.cold_start(x0))
         w_start = self._pack(warm_start)
         # A NaN/inf guess fails the call, and as the fallback plan it would also be the next
@@ -287,7 +295,7 @@ class MPCSolver:
         if cold:
             message += "; the warm start held NaN or inf, so the cold start was used"
         success = status == "success"
-        plan = self._unpack(w) if success else warm_start
+        plan = self._unpack(w) if success or status == "over_budget" else warm_start
         self.n_calls += 1
         self.n_failures += not success
         self.last_plan = plan
@@ -313,7 +321,9 @@ def build_solver(ocp: OCP, method: str = "rti", **options) -> MPCSolver:
             QP step whose relative KKT residual is at most this; default 0, off),
             ``qp_retry`` (options merged into ``qp_options`` for a second attempt at a QP
             that did not converge; True: HPIPM's ``robust`` mode,
-            :data:`~hypermpc.mpc._backends.HPIPM_RETRY`; False: none) for ``"rti"``/``"sqp"``;
+            :data:`~hypermpc.mpc._backends.HPIPM_RETRY`; False: none), ``qp_budget`` (at
+            most this many HPIPM iterations per QP, no retry: a QP that stops there gives
+            its iterate with the status ``"over_budget"``) for ``"rti"``/``"sqp"``;
             ``tol`` for ``"sqp"``; ``ipopt_options`` (without the ``ipopt.`` prefix) for
             ``"ipopt"``.
 

@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 from hypermpc.models import PENDULUM, PENDULUM_MPC
-from hypermpc.mpc import OCP
+from hypermpc.mpc import OCP, graded_intervals
 from hypermpc.mpc.closed_loop import HeldOracle, Score, Task
 from hypermpc.systems.pendulum.sim import PendulumPlant
 
@@ -24,7 +24,10 @@ X_REF = np.array([np.pi, 0.0, 0.0])
 class SwingUpConfig:
     """The swing-up and its MPC (reference §3.6–3.7; every field in ``docs/pendulum.md``):
     ``soft_torque`` None is the paper's hard torque bound, ``backlash_deg`` None a plant
-    without backlash, ``terminal_scale`` 10 the paper's (the reference code's: 350)."""
+    without backlash, ``terminal_scale`` 10 the paper's (the reference code's: 350).
+    ``coarse_nodes`` None: the horizon is ``n_nodes`` intervals of ``dt``; M: the same
+    horizon ``n_nodes·dt`` on M intervals, ``fine_nodes`` of ``dt`` and then growing
+    (:func:`~hypermpc.mpc.graded_intervals`)."""
 
     n_nodes: int = 350
     dt: float = 0.01
@@ -43,6 +46,17 @@ class SwingUpConfig:
     rti_iterations: int = 1
     soft_torque: tuple[float, float] | None = (100.0, 100.0)
     qp_accept_tol: float = 1e-6
+    coarse_nodes: int | None = None
+    fine_nodes: int = 20
+    qp_budget: int | None = None
+
+    @property
+    def intervals(self) -> np.ndarray | float:
+        """The MPC's ``dt``: one step, or the graded grid's interval lengths."""
+        if self.coarse_nodes is None:
+            return self.dt
+        return graded_intervals(self.dt, self.n_nodes * self.dt, self.coarse_nodes,
+                                min(self.fine_nodes, self.coarse_nodes))
 
 
 def _stage_cost(config: SwingUpConfig, x, u, r):
@@ -83,12 +97,13 @@ class SwingUp(Task):
     def ocp(self, model=None) -> OCP:
         """The swing-up OCP on the torque-as-state model (whatever the predictor's model)."""
         c = self.settings
-        weight = c.dt if c.integral_cost else 1.0
         soft = {} if c.soft_torque is None else dict(  # |τ| soft from node 2 on
             soft_states=(2,), soft_l1=c.soft_torque[0], soft_l2=c.soft_torque[1],
             soft_from_node=2)
-        return OCP(PENDULUM_MPC, c.n_nodes, c.dt,
-                   stage_cost=lambda x, u, r: weight * _stage_cost(c, x, u, r),
+        intervals = c.intervals
+        return OCP(PENDULUM_MPC, c.n_nodes if c.coarse_nodes is None else c.coarse_nodes,
+                   intervals, stage_cost=lambda x, u, r: _stage_cost(c, x, u, r),
+                   cost_per_second=c.integral_cost,
                    terminal_cost=lambda x, r: c.terminal_scale * _stage_cost(
                        c, x, ca.DM.zeros(1), r),
                    x_lower=[-np.inf, -np.inf, -c.tau_max], x_upper=[np.inf, np.inf, c.tau_max],
@@ -99,6 +114,8 @@ class SwingUp(Task):
         options = {} if c.method == "ipopt" else {"qp_accept_tol": c.qp_accept_tol}
         if c.method == "rti":
             options["max_iter"] = c.rti_iterations
+        if c.method != "ipopt" and c.qp_budget is not None:
+            options["qp_budget"] = c.qp_budget
         return c.method, options
 
     def initial_conditions(self) -> np.ndarray:
@@ -131,7 +148,9 @@ class SwingUp(Task):
                      {"final_cost": final})
 
     def oracle(self, name, theta_const, plant) -> HeldOracle:
-        return HeldOracle(theta_const, self.settings.n_nodes, plant, _oracle_theta)
+        c = self.settings
+        return HeldOracle(theta_const, c.n_nodes if c.coarse_nodes is None else c.coarse_nodes,
+                          plant, _oracle_theta)
 
     def describe_initial(self, initial) -> str:
         return f"q0 = {initial[0]:.2f} rad, dq0 = {initial[1]:.2f} rad/s"

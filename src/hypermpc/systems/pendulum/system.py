@@ -120,6 +120,10 @@ SWINGUP = ClosedLoop(
     oracles=(Oracle("oracle", "const_l", {"backlash": False},
                     {"quick": 100, "paper": 360, "tiny": 12}),),
     options=(Option("--nodes", "MPC shooting intervals (× dt).", "n_nodes", int, 2),
+             Option("--coarse-nodes", "Put the --nodes × dt horizon on this many intervals: "
+                    "--fine-nodes of dt, then growing.", "coarse_nodes", int, 2),
+             Option("--fine-nodes", "Intervals of dt at the start of a --coarse-nodes grid.",
+                    "fine_nodes", int, 1),
              Option("--seconds", "Episode length, s.", "episode_s", float, 0.01),
              Option("--no-backlash", "Control the pendulum without backlash.", type=bool,
                     apply=lambda settings, _: replace(settings, backlash_deg=None)),
@@ -131,7 +135,10 @@ SWINGUP = ClosedLoop(
                     apply=lambda settings, _: replace(settings, soft_torque=None)),
              Option("--qp-accept-tol", "Take an unconverged QP step whose relative KKT "
                     "residual is at most this (0: count it as a failure).", "qp_accept_tol",
-                    float, 0.0)),
+                    float, 0.0),
+             Option("--qp-budget", "At most this many QP iterations per step, no retry (a "
+                    "step that needs more takes the QP's iterate and counts as failed).",
+                    "qp_budget", int, 1)),
     paper={n: {"cost": c, "success": s, "failures": f} for n, (c, s, f) in _PAPER_MPC.items()},
     checks=(Check("hyperpm", ">=", 0.9, metric="success_rate", paper=1.0),
             Check("hyperpm", "<=", 0.05, metric="solver_failure_rate", paper=0.0),
