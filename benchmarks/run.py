@@ -17,13 +17,14 @@ import drone_datagen  # noqa: E402
 import drone_mpc  # noqa: E402
 import inference  # noqa: E402
 import mpc  # noqa: E402
+import swingup_mpc  # noqa: E402
 import train_step  # noqa: E402
 
 
 def main() -> dict:
     results = {"machine": platform.processor() or platform.machine()}
     for name, module in (("train_step", train_step), ("inference", inference),
-                         ("datagen", datagen), ("mpc", mpc),
+                         ("datagen", datagen), ("mpc", mpc), ("swingup_mpc", swingup_mpc),
                          ("drone_datagen", drone_datagen), ("drone_mpc", drone_mpc)):
         figures = module.run()
         print(f"{name}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"

@@ -64,11 +64,14 @@ def test_jobs_give_the_same_outcomes_in_processes_in_process_and_on_ray(ray_exec
 def test_unknown_executor_and_misplaced_address_are_user_errors():
     with pytest.raises(ValueError, match="unknown executor 'slurm'"):
         make_executor("slurm")
-    with pytest.raises(ValueError, match="--address is for --executor ray"):
+    with pytest.raises(ValueError, match="--address and --train-gpus are for --executor ray"):
         make_executor("process", address="auto")
     result = CliRunner().invoke(main, ["reproduce", "pendulum", "--preset", "tiny", "--out",
                                        "unused", "--address", "auto"])
     assert result.exit_code == 2 and "--address needs --executor ray" in result.output
+    result = CliRunner().invoke(main, ["reproduce", "pendulum", "--preset", "tiny", "--out",
+                                       "unused", "--train-gpus", "0.5"])
+    assert result.exit_code == 2 and "--train-gpus needs --executor ray" in result.output
     result = CliRunner().invoke(main, ["reproduce", "pendulum", "--preset", "tiny", "--out",
                                        "unused", "--seeds", "0,x"])
     assert result.exit_code == 2 and "comma-separated integers" in result.output
@@ -153,3 +156,15 @@ def test_seed_summary_is_mean_and_std_across_seeds_with_missing_values_left_out(
     report = render_seeds_report(system, summary)
     assert "| `hyperpm` | 0.6 ± 0.1 (2) | 0.5 | 0.7 | — |" in report
     assert "**not met**" in report and "seed_2/train:hyperpm" in report
+
+
+def test_training_jobs_ask_ray_for_the_gpus_given_and_the_others_for_none():
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install '.[ray]')")
+    from hypermpc.experiment.executors import RayExecutor
+
+    executor = RayExecutor(num_cpus=2, train_gpus=0.5)  # nothing starts before a job
+    assert executor.task_options("train:hyperpm", {})["num_gpus"] == 0.5
+    assert executor.task_options("seed_1/train:hd_l", {"cpus": 1})["num_gpus"] == 0.5
+    assert executor.task_options("control:swingup:hyperpm", {})["num_gpus"] == 0.0
+    assert executor.task_options("data:oracle", {"gpus": 1.0})["num_gpus"] == 1.0
+    assert executor.task_options("train:x", {})["retry_exceptions"] is False

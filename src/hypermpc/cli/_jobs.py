@@ -21,8 +21,18 @@ from hypermpc.cli._base import (
 )
 
 
+def _keep_train_gpus(ctx, _param, value):
+    ctx.meta["train_gpus"] = value
+    return value
+
+
 def _executor_options(fn):
-    """``--workers``, ``--executor``, ``--address``: where the job pool's jobs run."""
+    """``--workers``, ``--executor``, ``--address``, ``--train-gpus``: where the job pool's
+    jobs run (``--train-gpus`` reaches the executor through the click context)."""
+    fn = click.option("--train-gpus", type=click.FloatRange(min=0.0), default=0.0,
+                      expose_value=False, callback=_keep_train_gpus, show_default=True,
+                      help="--executor ray: GPUs each training job asks for (fractions "
+                      "share a GPU; JAX in the workers needs a CUDA build to use them).")(fn)
     fn = click.option("--address", default=None, metavar="ADDR",
                       help="--executor ray: a running Ray cluster ('auto', HOST:6379 or "
                       "ray://HOST:10001; default: start a local instance).")(fn)
@@ -40,10 +50,14 @@ def _make_executor(name: str, workers: int | None, address: str | None):
     """The Ray executor, or None for this machine's processes (``--workers`` of them)."""
     from hypermpc.experiment.executors import make_executor
 
+    train_gpus = click.get_current_context().meta.get("train_gpus", 0.0)
     if address is not None and name != "ray":
         raise click.UsageError("--address needs --executor ray")
+    if train_gpus and name != "ray":
+        raise click.UsageError("--train-gpus needs --executor ray")
     return None if name == "process" else make_executor(name, workers=workers,
-                                                        address=address)
+                                                        address=address,
+                                                        train_gpus=train_gpus)
 
 
 def _pool(workers: int | None, executor: str, address: str | None):

@@ -100,7 +100,9 @@ class RayExecutor:
     ``num_cpus`` CPUs) or on a running cluster (``address="auto"`` or ``"ray://HOST:10001"``
     or ``"HOST:6379"``).
 
-    Each job asks Ray for its ``resources`` (``cpus``, default 1; ``gpus``, default 0). A
+    Each job asks Ray for its ``resources`` (``cpus``, default 1; ``gpus``, default 0, or
+    ``train_gpus`` for a training job: one whose name, after any ``seed_S/`` prefix, starts
+    with ``train:``; Ray then sets ``CUDA_VISIBLE_DEVICES`` for it). A
     job whose worker dies (a lost node, a killed process) is retried ``max_retries`` times;
     a job that raises is not retried (training is deterministic: it would raise again) and
     is reported by name by the pool.
@@ -110,7 +112,9 @@ class RayExecutor:
     """
 
     def __init__(self, address: str | None = None, *, num_cpus: int | None = None,
-                 max_retries: int = 2) -> None:
+                 max_retries: int = 2, train_gpus: float = 0.0) -> None:
+        if not train_gpus >= 0:
+            raise ValueError(f"train_gpus must be >= 0, got {train_gpus}")
         try:
             import ray
         except ImportError as exc:
@@ -120,6 +124,7 @@ class RayExecutor:
         self._address = address
         self._num_cpus = num_cpus
         self._max_retries = max_retries
+        self._train_gpus = float(train_gpus)
         self._cwd = os.getcwd()
         self._remote = None
         self._started = False
@@ -169,11 +174,16 @@ class RayExecutor:
         where = "a local Ray instance" if self._address is None else f"Ray at {self._address}"
         return f"{where} ({self.slots} CPUs)"
 
+    def task_options(self, name: str, resources: dict[str, float]) -> dict:
+        """The Ray options of the job called ``name``."""
+        gpus = resources.get("gpus", 0.0)
+        if name.rsplit("/", 1)[-1].startswith("train:"):
+            gpus = max(gpus, self._train_gpus)
+        return {"num_cpus": resources.get("cpus", 1.0), "num_gpus": gpus,
+                "max_retries": self._max_retries, "retry_exceptions": False, "name": name}
+
     def submit(self, fn, args, *, name, resources):
-        options = {"num_cpus": resources.get("cpus", 1.0),
-                   "num_gpus": resources.get("gpus", 0.0),
-                   "max_retries": self._max_retries, "retry_exceptions": False,
-                   "name": name}
+        options = self.task_options(name, resources)
         self._connect()
         return self._remote.options(**options).remote(fn, args, self._cwd).future()
 
@@ -185,7 +195,7 @@ class RayExecutor:
 
 
 def make_executor(name: str = "process", *, workers: int | None = None,
-                  address: str | None = None) -> Executor:
+                  address: str | None = None, train_gpus: float = 0.0) -> Executor:
     """The executor called ``name`` (:data:`EXECUTORS`).
 
     Args:
@@ -193,11 +203,13 @@ def make_executor(name: str = "process", *, workers: int | None = None,
         workers: processes (``process``), or the CPUs of a local Ray instance (``ray``
             without ``address``; default: every core).
         address: a running Ray cluster (``ray`` only).
+        train_gpus: GPUs each training job asks for (``ray`` only).
     """
     if name == "process":
-        if address is not None:
-            raise ValueError("--address is for --executor ray")
+        if address is not None or train_gpus:
+            raise ValueError("--address and --train-gpus are for --executor ray")
         return ProcessExecutor(default_workers() if workers is None else workers)
     if name == "ray":
-        return RayExecutor(address, num_cpus=workers if address is None else None)
+        return RayExecutor(address, num_cpus=workers if address is None else None,
+                           train_gpus=train_gpus)
     raise ValueError(f"unknown executor {name!r}; choose one of {', '.join(EXECUTORS)}")
