@@ -61,13 +61,11 @@ def graded_intervals(dt: float, horizon: float, n_nodes: int, n_fine: int) -> np
 def shifted_plan(plan, intervals: np.ndarray):
     """``plan`` one first interval later on the grid of ``intervals`` (``[N]``): the states
     interpolated linearly at ``t_k + h_0``, each interval taking the control the plan applies
-    at its start, both held past the end of the horizon."""
-    from hypermpc.mpc.solver import Plan
-
+    at its start, both held past the end of the horizon (a plan of the same type)."""
     h = np.asarray(intervals, dtype=float)
     t = np.concatenate([[0.0], np.cumsum(h)])
     target = np.minimum(t + h[0], t[-1])
     x = np.stack([np.interp(target, t, plan.x[:, i]) for i in range(plan.x.shape[1])],
                  axis=-1)
     index = np.clip(np.searchsorted(t, target[:-1], side="right") - 1, 0, h.size - 1)
-    return Plan(x, plan.u[index])
+    return type(plan)(x, plan.u[index])
