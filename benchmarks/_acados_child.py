@@ -132,8 +132,7 @@ def closed_loop(solver: AcadosOcpSolver, problem: dict, name: str) -> dict:
         if step >= warmup:
             steps.append(end - start)
             solves.append(end - t_solve)
-            internal.append(solver.get_stats("time_tot")[0] if np.ndim(
-                solver.get_stats("time_tot")) else solver.get_stats("time_tot"))
+            internal.append(float(np.ravel(solver.get_stats("time_tot"))[0]))
             failures += int(status != 0)
         x = _rk4(f, x, u0, nominal, h0)
         states.append(x)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hypermpc.mpc.grid import step_or_intervals
+
 __all__ = ["HistoryBuffer", "planned_controls"]
 
 
@@ -108,15 +110,10 @@ def planned_controls(plan: np.ndarray, plan_dt, n_samples: int, sample_dt: float
         plan = plan[:, None]
     if plan.shape[0] < 1:
         raise ValueError("the plan is empty")
-    steps = np.asarray(plan_dt, dtype=float)
-    if steps.ndim and steps.shape != (plan.shape[0],):
-        raise ValueError(f"plan_dt: expected one step or {plan.shape[0]} interval lengths "
-                         f"(one per plan row), got shape {steps.shape}")
-    if steps.ndim and np.all(steps == steps[0]):
-        steps = steps[0]  # a uniform grid: the same times to the last bit as one step
-    if steps.ndim == 0:
-        source = np.arange(plan.shape[0]) * float(steps)
-        start = shift * float(steps)
+    steps = step_or_intervals(plan_dt, plan.shape[0], "plan_dt (one length per plan row)")
+    if isinstance(steps, float):
+        source = np.arange(plan.shape[0]) * steps
+        start = shift * steps
     else:
         source = np.concatenate([[0.0], np.cumsum(steps)[:-1]])
         start = float(np.sum(steps[:shift]))

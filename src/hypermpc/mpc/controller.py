@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hypermpc.mpc.buffers import HistoryBuffer, check_finite, planned_controls
+from hypermpc.mpc.grid import step_or_intervals
 from hypermpc.mpc.solver import MPCSolver, Plan, SolveStatus
 
 __all__ = ["HyperMPC", "PredictorParameters", "StepInfo", "ParameterSource"]
@@ -55,13 +56,8 @@ class PredictorParameters:
 
         self.predictor = predictor
         self.horizon = horizon
-        steps = np.asarray(dt, dtype=float)
-        if steps.ndim and steps.shape != (n_nodes,):
-            raise ValueError(f"dt: expected one step or n_nodes = {n_nodes} interval lengths, "
-                             f"got shape {steps.shape}")
-        if steps.ndim and np.all(steps == steps[0]):
-            steps = steps[0]  # a uniform grid: the same times to the last bit as one step
-        times = ((np.arange(n_nodes) + 0.5) * float(steps) if steps.ndim == 0
+        steps = step_or_intervals(dt, n_nodes)
+        times = ((np.arange(n_nodes) + 0.5) * steps if isinstance(steps, float)
                  else np.cumsum(steps) - 0.5 * steps)
         self._fn = parameter_trajectory_fn(predictor, times, (horizon - 1) * sample_time)
         self._dtype = np.asarray(predictor.theta_const).dtype

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["graded_intervals", "shifted_plan"]
+__all__ = ["graded_intervals", "shifted_plan", "step_or_intervals"]
 
 
 def graded_intervals(dt: float, horizon: float, n_nodes: int, n_fine: int) -> np.ndarray:
@@ -69,3 +69,21 @@ def shifted_plan(plan, intervals: np.ndarray):
                  axis=-1)
     index = np.clip(np.searchsorted(t, target[:-1], side="right") - 1, 0, h.size - 1)
     return type(plan)(x, plan.u[index])
+
+
+def step_or_intervals(dt, n: int, what: str = "dt"):
+    """``dt`` as one step (a float) or ``[n]`` interval lengths.
+
+    ``n`` equal lengths come back as one step, so that times computed from a uniform grid
+    are the same to the last bit as from the step itself.
+
+    Raises:
+        ValueError: a sequence that is not ``n`` long (names ``what``).
+    """
+    steps = np.asarray(dt, dtype=float)
+    if steps.ndim == 0:
+        return float(steps)
+    if steps.shape != (n,):
+        raise ValueError(f"{what}: expected one step or {n} interval lengths, got shape "
+                         f"{steps.shape}")
+    return float(steps[0]) if np.all(steps == steps[0]) else steps

@@ -298,10 +298,6 @@ class OCP:
             return self.discrete_dynamics(x, u, theta)
         return self.interval_dynamics(x, u, theta, float(self._intervals[k]))
 
-    def stage_weight(self, k: int) -> float:
-        """The factor of stage ``k``'s cost: ``h_k`` with ``cost_per_second``, else 1."""
-        return float(self._intervals[k]) if self.cost_per_second else 1.0
-
     @cached_property
     def _simulator(self) -> ca.Function:
         # mapaccum: one CasADi call for the whole horizon instead of N Python-level calls.
@@ -409,7 +405,8 @@ class _Transcription:
             g_lower.append(np.zeros(nx))
             g_upper.append(np.zeros(nx))
             cost = ocp.stage_cost(xs[k], us[k], x_ref[:, k])
-            objective += ocp.stage_weight(k) * cost if ocp.cost_per_second else cost
+            # × h_k only with cost_per_second (1.0 · cost would change the expression)
+            objective += float(ocp.intervals[k]) * cost if ocp.cost_per_second else cost
             soft_node = ns > 0 and k >= ocp.soft_from_node
             if soft_node:
                 x_soft = xs[k][soft]
