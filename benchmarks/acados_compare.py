@@ -11,7 +11,10 @@ unshifted to match). Figures per OCP: our step (one ``MPCSolver.solve`` call: in
 checks, linearisation, HPIPM, unpacking), acados' step (x0 and the N stage parameters set
 through the generated C interface, then ``solve()``), acados' ``solve()`` alone and its own
 C timer, the largest closed-loop state difference between the two, and the ratio ours /
-acados' step (``ours_over_acados_ratio_n80``: the pendulum at N = 80). acados' variants:
+acados' step (``ours_over_acados_ratio_n80``: the pendulum at N = 80). Ours runs with both
+of its HPIPM interfaces: ``ours_*`` the default (HPIPM called directly, partially
+condensed), ``ours_casadi_*`` through ``casadi.conic`` (our step before the direct
+interface), with ``ours_casadi_over_direct_ratio_*`` the speed-up. acados' variants:
 HPIPM in ``SPEED`` mode (ours) and in acados' default ``BALANCE``, fully condensed to
 ``cond_N = N`` and partially condensed; the ratio is taken against the fastest variant.
 
@@ -154,10 +157,15 @@ def cases(steps: int) -> dict[str, Case]:
     return out
 
 
-def ours(case: Case) -> dict:
+INTERFACES = ("direct", "casadi")
+"""Our two ways to HPIPM (``build_solver(qp_interface=...)``): ``ours_*`` is the default
+(direct), ``ours_casadi_*`` the same QPs through ``casadi.conic``."""
+
+
+def ours(case: Case, interface: str = "direct") -> dict:
     """Our closed loop: step times (ms) and states."""
     ocp = case.ocp
-    solver = build_solver(ocp, "rti")
+    solver = build_solver(ocp, "rti", qp_interface=interface)
     x, plan, times, failures, states = case.x0.copy(), None, [], 0, [case.x0.copy()]
     for step, theta in enumerate(case.draws):
         start = time.perf_counter()
@@ -206,7 +214,7 @@ def run(repeats: int = 200) -> dict:
     """All figures as a flat dict (ms), acados' when it is available."""
     results: dict = {"acados_compare_repeats": repeats}
     todo = cases(WARMUP + repeats)
-    first = {name: ours(case) for name, case in todo.items()}
+    first = {(name, i): ours(case, i) for name, case in todo.items() for i in INTERFACES}
     try:
         python, env = acados_python()
         theirs = {}
@@ -226,12 +234,20 @@ def run(repeats: int = 200) -> dict:
         print(f"acados unavailable: {exc}", flush=True)
         theirs = None
     # ours again after acados: the mean of the two runs evens out the host's drift
-    second = {name: ours(case) for name, case in todo.items()}
+    second = {(name, i): ours(case, i) for name, case in todo.items() for i in INTERFACES}
     for name in todo:
-        mine = {k: 0.5 * (first[name][k] + second[name][k]) for k in ("median", "p95")}
-        results[f"ours_step_ms_{name}"] = mine["median"]
-        results[f"ours_step_p95_ms_{name}"] = mine["p95"]
-        results[f"ours_failures_{name}"] = first[name]["failures"] + second[name]["failures"]
+        medians = {}
+        for interface in INTERFACES:
+            key = "ours" if interface == "direct" else f"ours_{interface}"
+            run_pair = (first[name, interface], second[name, interface])
+            medians[interface] = 0.5 * (run_pair[0]["median"] + run_pair[1]["median"])
+            results[f"{key}_step_ms_{name}"] = medians[interface]
+            results[f"{key}_step_p95_ms_{name}"] = 0.5 * (run_pair[0]["p95"] + run_pair[1]["p95"])
+            results[f"{key}_failures_{name}"] = run_pair[0]["failures"] + run_pair[1]["failures"]
+        results[f"ours_casadi_over_direct_ratio_{name}"] = medians["casadi"] / medians["direct"]
+        results[f"ours_direct_vs_casadi_max_state_dev_{name}"] = float(np.abs(
+            first[name, "direct"]["states"] - first[name, "casadi"]["states"]).max())
+        mine = {"median": medians["direct"]}
         if theirs is None:
             continue
         for variant, r in theirs[name].items():
@@ -242,13 +258,15 @@ def run(repeats: int = 200) -> dict:
             results[f"{key}_step_p95_ms_{name}"] = r["step_p95"]
             results[f"{key}_failures_{name}"] = r["failures"]
             results[f"{key}_max_state_dev_{name}"] = float(np.abs(
-                np.asarray(r["states"]) - first[name]["states"]).max())
+                np.asarray(r["states"]) - first[name, "direct"]["states"]).max())
         best = min(theirs[name], key=lambda v: theirs[name][v]["step_median"])
         results[f"acados_best_variant_{name}"] = best
         results[f"ours_over_acados_ratio_{name}"] = (mine["median"]
                                                      / theirs[name][best]["step_median"])
         results[f"ours_over_acados_solve_ratio_{name}"] = (
             mine["median"] / theirs[name][best]["solve_median"])
+        results[f"ours_casadi_over_acados_ratio_{name}"] = (
+            medians["casadi"] / theirs[name][best]["step_median"])
     return results
 
 

@@ -265,7 +265,7 @@ def _swing_qps(qp_options=None, steps=40):
               terminal_cost=lambda x, r: 10 * ca.bilin(np.diag([1.0, 0.1, 0.001]), x - r, x - r),
               x_lower=[-np.inf, -np.inf, -1.0], x_upper=[np.inf, np.inf, 1.0])
     options = {} if qp_options is None else {"qp_options": qp_options}
-    solver = build_solver(ocp, "rti", **options)
+    solver = build_solver(ocp, "rti", qp_interface="casadi", **options)  # its own QP object
     backend = solver._backend
     x, theta, residuals = np.array([0.3, 0.0, 0.0]), PENDULUM_MPC.nominal, []
     for _ in range(steps):

@@ -13,6 +13,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from hypermpc.mpc._hpipm import HpipmOcpQP, library
 from hypermpc.mpc._linearise import build_linearisation
 from hypermpc.mpc.ocp import OCP
 
@@ -97,6 +98,22 @@ def kkt_residual(h, g, a, lba, uba, lbx, ubx, x, lam_a, lam_x, inf: float = np.i
     return float(residual) if np.isfinite(residual) else np.inf
 
 
+COND_BLOCK = 8
+"""Stages per condensed stage of the default partial condensing (``qp_cond_n="auto"``).
+
+Measured with the direct HPIPM interface (``docs/decisions.md``, "Partial condensing"):
+blocks of 4–9 stages were the fastest for the pendulum at N = 80 and 350 (3 states, one
+control) and for the drone at N = 160 (13 states, 4 controls); no condensing took 1.2–1.7×
+as long, blocks of 35 stages 1.5× and of 70 stages 3×.
+"""
+
+
+def auto_cond_n(n_nodes: int) -> int | None:
+    """The default partial-condensing horizon: ``⌈N / COND_BLOCK⌉`` stages (None below
+    two blocks)."""
+    return -(-n_nodes // COND_BLOCK) if n_nodes >= 2 * COND_BLOCK else None
+
+
 class GaussNewtonSQP:
     """Full-step Gauss–Newton SQP on the transcription; the QP in the step ``Δw``."""
 
@@ -104,7 +121,8 @@ class GaussNewtonSQP:
                  qp_solver: str = "hpipm", qp_options: dict | None = None,
                  hessian_regularisation: float = 0.0, qp_accept_tol: float = 0.0,
                  qp_retry: dict | bool = True, compile: bool = True,
-                 qp_budget: int | None = None):
+                 qp_budget: int | None = None, qp_interface: str = "auto",
+                 qp_cond_n: int | str | None = "auto"):
         if max_iter < 1:
             raise ValueError(f"max_iter must be >= 1, got {max_iter}")
         if hessian_regularisation < 0:
@@ -122,14 +140,22 @@ class GaussNewtonSQP:
                              f"budget), got {qp_budget!r}")
         if qp_budget is not None and qp_solver != "hpipm":
             raise ValueError("qp_budget needs qp_solver='hpipm' (its iteration limit)")
+        if qp_interface not in ("auto", "direct", "casadi"):
+            raise ValueError(f"qp_interface must be 'auto', 'direct' or 'casadi', got "
+                             f"{qp_interface!r}")
+        if qp_interface == "direct" and qp_solver != "hpipm":
+            raise ValueError("qp_interface='direct' is HPIPM's: it needs qp_solver='hpipm'")
+        if not (qp_cond_n is None or qp_cond_n == "auto" or (
+                isinstance(qp_cond_n, int | np.integer) and not isinstance(qp_cond_n, bool)
+                and qp_cond_n >= 1)):
+            raise ValueError(f"qp_cond_n must be a number of condensed stages >= 1, 'auto' "
+                             f"or None (no condensing), got {qp_cond_n!r}")
+        if qp_cond_n == "auto":
+            qp_cond_n = auto_cond_n(ocp.n_nodes)
         self.budget = None if qp_budget is None else int(qp_budget)
         self.max_iter, self.tol, self.must_converge = max_iter, tol, must_converge
         self.accept_tol = qp_accept_tol
         tr = ocp.transcription
-        # the QP's Hessian, gradient, constraint Jacobian and bounds in one function of one
-        # stacked input z = [w, x0, θ, x_ref], per-stage blocks as native code when possible
-        self.linearise, h_sparsity, a_sparsity = build_linearisation(
-            ocp, hessian_regularisation, compile)
         n_w = tr.w.shape[0]
         self.n_w = n_w
         options: dict[str, Any] = {"error_on_fail": False, **QP_SILENT[qp_solver]}
@@ -145,15 +171,29 @@ class GaussNewtonSQP:
             options["hpipm"] = {**options.get("hpipm", {}), "iter_max": self.budget}
             qp_retry = False
         self.inf = float(options.get("inf", 1e8)) if qp_solver == "hpipm" else np.inf
-        structure = {"h": h_sparsity, "a": a_sparsity}
-        self.qp = ca.conic("mpc_qp", qp_solver, structure, options)
-        # The retry: the same QP again with more careful settings when the first solve did
-        # not converge (built once here, used only then).
         if qp_retry is True:
             qp_retry = HPIPM_RETRY if qp_solver == "hpipm" else {}
         if qp_retry is not False and not isinstance(qp_retry, dict):
             raise TypeError(f"qp_retry must be a dict of QP options, True (the default retry) "
                             f"or False (no retry), got {qp_retry!r}")
+        self.direct = None
+        if qp_solver == "hpipm" and qp_interface != "casadi":
+            self.direct, why = self._direct(ocp, options, qp_retry, hessian_regularisation,
+                                            compile, qp_cond_n)
+            if self.direct is None and qp_interface == "direct":
+                raise ValueError(f"qp_interface='direct': {why}")
+        self.interface = "direct" if self.direct is not None else "casadi"
+        self.retry_direct = bool(qp_retry)
+        if self.direct is not None:
+            return
+        # the QP's Hessian, gradient, constraint Jacobian and bounds in one function of one
+        # stacked input z = [w, x0, θ, x_ref], per-stage blocks as native code when possible
+        self.linearise, h_sparsity, a_sparsity = build_linearisation(
+            ocp, hessian_regularisation, compile)
+        structure = {"h": h_sparsity, "a": a_sparsity}
+        self.qp = ca.conic("mpc_qp", qp_solver, structure, options)
+        # The retry: the same QP again with more careful settings when the first solve did
+        # not converge (built once here, used only then).
         self.retry_qp = None
         if qp_retry:
             retry_options = dict(options)
@@ -162,6 +202,50 @@ class GaussNewtonSQP:
                     isinstance(retry_options.get(key), dict) else value
                 retry_options[key] = merged
             self.retry_qp = ca.conic("mpc_qp_retry", qp_solver, structure, retry_options)
+
+    @staticmethod
+    def _direct(ocp, options, qp_retry, regularisation, compile, cond_n):
+        """``(HPIPM's direct interface, "")`` or ``(None, why it cannot be used)``."""
+        lib, why = library()
+        if lib is None or not compile:
+            return None, why or "compile=False (the direct interface is native code)"
+        extra = set(options) - {"error_on_fail", "hpipm", "N", "nx", "nu", "ng", "inf",
+                                *QP_SILENT["hpipm"]}
+        settings = []
+        for layer in (options, {**options, "hpipm": {**options.get("hpipm", {}),
+                                                     **(qp_retry or {}).get("hpipm", {})}}):
+            hpipm = dict(layer.get("hpipm", {}))
+            unknown = set(hpipm) - {"mode", "iter_max"}
+            if extra or unknown:
+                return None, (f"options {sorted(extra | unknown)} exist only in CasADi's "
+                              f"interface")
+            settings.append((str(hpipm.get("mode", "speed")), int(hpipm.get("iter_max", 50))))
+        try:
+            return HpipmOcpQP(ocp, settings, cond_n, regularisation), ""
+        except RuntimeError as err:
+            return None, str(err)
+
+    def _solve_direct(self, z, w, x0, counts):
+        """The direct interface's QP step: ``(step, converged, words, residual)`` or None
+        when the linearisation is not finite."""
+        qp = self.direct
+        if not qp.linearise(z):
+            return None
+        step, code, residual = qp.step(w, x0, 0)
+        converged = code == 0 and bool(np.isfinite(step).all())
+        words = "solved" if converged else HPIPM_STATUS.get(code, str(code))
+        if converged:
+            residual = 0.0
+        elif self.retry_direct and not residual <= self.accept_tol:
+            counts["retried"] += 1
+            retry, retry_code, retry_residual = qp.step(w, x0, 1)
+            retry_converged = retry_code == 0 and bool(np.isfinite(retry).all())
+            words = f"{words}; retry: " + (
+                "solved" if retry_converged else HPIPM_STATUS.get(retry_code, str(retry_code)))
+            if retry_converged or retry_residual < residual:  # the better of the two
+                step, converged = retry, retry_converged
+                residual = 0.0 if retry_converged else retry_residual
+        return step, converged, words, residual
 
     def _solve_qp(self, qp, data):
         """One QP solve: ``(solution, converged, words)``; CasADi input errors propagate."""
@@ -181,28 +265,18 @@ class GaussNewtonSQP:
         z = np.concatenate([w, x0, theta, x_ref])
         counts = {"inexact": 0, "retried": 0}
         for it in range(1, self.max_iter + 1):
-            hessian, gradient, jac, g_lower, g_upper, lower, upper, checksum = \
-                self.linearise(z)
-            if not np.isfinite(float(checksum)):
+            if self.direct is not None:
+                solved = self._solve_direct(z, w, x0, counts)
+            else:
+                try:
+                    solved = self._solve_casadi(z, counts)
+                except RuntimeError as err:  # CasADi's input checks (e.g. lbx > ubx)
+                    return w, "solver_failure", it, counts, last_line(err)
+            if solved is None:
                 return w, "non_finite", it, counts, (
                     "NaN or inf in the model, cost or derivatives at the current iterate; "
                     "check θ and the warm start")
-            data = dict(h=hessian, g=gradient, a=jac, lba=g_lower, uba=g_upper, lbx=lower,
-                        ubx=upper)
-            try:
-                sol, converged, words = self._solve_qp(self.qp, data)
-                residual = 0.0 if converged else self._residual(data, sol)
-                if not converged and self.retry_qp is not None \
-                        and not residual <= self.accept_tol:
-                    counts["retried"] += 1
-                    retry, converged, retry_words = self._solve_qp(self.retry_qp, data)
-                    words = f"{words}; retry: {retry_words}"
-                    retry_residual = 0.0 if converged else self._residual(data, retry)
-                    if converged or retry_residual < residual:  # the better of the two
-                        sol, residual = retry, retry_residual
-            except RuntimeError as err:  # CasADi's input checks (e.g. lbx > ubx)
-                return w, "solver_failure", it, counts, last_line(err)
-            step = np.asarray(sol["x"]).ravel()
+            step, converged, words, residual = solved
             if not converged:
                 if self.budget is not None and words == HPIPM_STATUS[1] \
                         and not residual <= self.accept_tol:
@@ -226,6 +300,25 @@ class GaussNewtonSQP:
             return w, "iteration_limit", self.max_iter, counts, (
                 f"no convergence in max_iter = {self.max_iter} SQP iterations")
         return w, "success", self.max_iter, counts, f"{self.max_iter} real-time iteration(s)"
+
+    def _solve_casadi(self, z, counts):
+        """CasADi's QP step: ``(step, converged, words, residual)`` or None when the
+        linearisation is not finite."""
+        hessian, gradient, jac, g_lower, g_upper, lower, upper, checksum = self.linearise(z)
+        if not np.isfinite(float(checksum)):
+            return None
+        data = dict(h=hessian, g=gradient, a=jac, lba=g_lower, uba=g_upper, lbx=lower,
+                    ubx=upper)
+        sol, converged, words = self._solve_qp(self.qp, data)
+        residual = 0.0 if converged else self._residual(data, sol)
+        if not converged and self.retry_qp is not None and not residual <= self.accept_tol:
+            counts["retried"] += 1
+            retry, converged, retry_words = self._solve_qp(self.retry_qp, data)
+            words = f"{words}; retry: {retry_words}"
+            retry_residual = 0.0 if converged else self._residual(data, retry)
+            if converged or retry_residual < residual:  # the better of the two
+                sol, residual = retry, retry_residual
+        return np.asarray(sol["x"]).ravel(), converged, words, residual
 
     def _residual(self, data, sol) -> float:
         return kkt_residual(data["h"], data["g"], data["a"], data["lba"], data["uba"],

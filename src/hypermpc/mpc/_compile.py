@@ -21,7 +21,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["compiled", "compiler", "cache_folder"]
+__all__ = ["compiled", "compiler", "cache_folder", "native_library"]
 
 FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off")
 """``-ffp-contract=off``: no fused multiply-adds, so the compiled code rounds exactly as the
@@ -47,9 +47,21 @@ def compiled(fn: ca.Function) -> tuple[ca.Function, bool]:
     Raises nothing on a missing or failing compiler: the function then runs in CasADi's
     virtual machine.
     """
+    library = native_library(fn)
+    if library is None:
+        return fn, False
+    try:
+        return ca.external(fn.name(), str(library)), True
+    except RuntimeError:
+        return fn, False
+
+
+def native_library(fn: ca.Function) -> Path | None:
+    """The shared library of ``fn``'s generated C code (CasADi's C API, symbol
+    ``fn.name()``), compiled once and cached; None without a working C compiler."""
     cc = compiler()
     if cc is None:
-        return fn, False
+        return None
     folder = cache_folder()
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -66,6 +78,6 @@ def compiled(fn: ca.Function) -> tuple[ca.Function, bool]:
                 subprocess.run([cc, *FLAGS, str(source), "-o", str(built), "-lm"],
                                check=True, capture_output=True, timeout=600)
                 os.replace(built, library)  # atomic: a concurrent build loads either copy
-        return ca.external(fn.name(), str(library)), True
+        return library
     except (OSError, subprocess.SubprocessError, RuntimeError):
-        return fn, False
+        return None

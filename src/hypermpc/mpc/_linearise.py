@@ -21,7 +21,7 @@ import casadi as ca
 from hypermpc.mpc._compile import compiled, compiler
 from hypermpc.mpc.ocp import OCP
 
-__all__ = ["Linearisation", "build_linearisation"]
+__all__ = ["Linearisation", "build_linearisation", "build_stage_blocks"]
 
 
 class Linearisation:
@@ -132,6 +132,36 @@ def build_linearisation(ocp: OCP, regularisation: float = 0.0, compile: bool = T
         hessian, gradient, jacobian, ca.DM(tr.g_lower) - constraints,
         ca.DM(tr.g_upper) - constraints, lower, upper, checksum])
     return Linearisation(function, True), hessian.sparsity(), jacobian.sparsity()
+
+
+def build_stage_blocks(ocp: OCP, regularisation: float = 0.0) -> ca.Function:
+    """The Gauss–Newton QP's stage blocks as one function of ``z = [w, x0, θ, x_ref]``.
+
+    Outputs, all dense: ``(gaps [nx, N], jac [nx, N·(nx+nv)], grad [nx+nv, N],
+    hess [nx+nv, N·(nx+nv)], grad_N [nx], hess_N [nx, nx], checksum)`` — the blocks of
+    :func:`build_linearisation`'s matrices before their assembly, for a QP solver that takes
+    them stage by stage (:mod:`hypermpc.mpc._hpipm`, which compiles this function whole).
+    """
+    tr = ocp.transcription
+    n, nx, nu, ns, rows = ocp.n_nodes, ocp.nx, ocp.nu, ocp.n_soft, ocp.n_theta_rows
+    stage, terminal = _stage_functions(ocp, regularisation)
+    n_w = tr.w.shape[0]
+    z = ca.MX.sym("z", n_w + nx + ocp.n_params * rows + nx * (n + 1))
+    w = z[:n_w]
+    offset = n_w + nx
+    theta = ca.reshape(z[offset:offset + ocp.n_params * rows], ocp.n_params, rows)
+    x_ref = ca.reshape(z[offset + ocp.n_params * rows:], nx, n + 1)
+    body = ca.reshape(w[:n_w - nx], nx + nu + ns, n)
+    x_n = w[n_w - nx:]
+    x_next = ca.horzcat(body[:nx, 1:], x_n) if n > 1 else x_n
+    soft_on = ca.DM([[1.0 if ns and k >= ocp.soft_from_node else 0.0 for k in range(n)]])
+    args = [body, theta if rows == n else ca.repmat(theta, 1, n), x_ref[:, :n], x_next,
+            soft_on] + ([] if ocp.uniform else [ca.DM(ocp.intervals[None])])
+    gaps, jac, grad, hess, _ = stage.map(n)(*args)
+    grad_n, hess_n = terminal(x_n, x_ref[:, n])
+    outputs = [ca.densify(v) for v in (gaps, jac, grad, hess, grad_n, hess_n)]
+    checksum = sum(ca.sum1(ca.vec(v)) for v in outputs)
+    return ca.Function("hypermpc_stage_blocks", [z], [*outputs, checksum])
 
 
 def _monolithic(ocp: OCP, regularisation: float) -> tuple[Linearisation, ca.Sparsity,

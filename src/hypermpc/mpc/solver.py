@@ -11,6 +11,14 @@ Methods (``build_solver(ocp, method=...)``):
     linear-quadratic problem exactly. All linearisations are one CasADi SX function of the
     whole horizon, built once.
 
+    HPIPM is called directly (:mod:`hypermpc.mpc._hpipm`, ``qp_interface="direct"``, the
+    default where a C compiler is found): the stage blocks go to HPIPM as they are, node 0
+    is eliminated, soft bounds are HPIPM's own soft constraints, and the QP is partially
+    condensed to ``qp_cond_n`` stages (default ``⌈N/8⌉``) as acados does. Without a C
+    compiler, or with options only CasADi's interface has, the same QP goes through
+    ``casadi.conic("hpipm")`` (``qp_interface="casadi"``): the same steps (to the QP
+    solver's tolerance), 1.5–3× slower (``docs/decisions.md``, "HPIPM called directly").
+
     Why this solver: of the candidates in the CasADi wheel timed by
     ``python benchmarks/mpc.py --candidates`` (QP solvers behind the same Gauss–Newton step,
     CasADi's ``sqpmethod``, FATROP, IPOPT), HPIPM was the fastest one whose closed loop
@@ -143,9 +151,11 @@ class MPCSolveError(RuntimeError):
 
 
 _OPTIONS = {"rti": {"max_iter", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol", "qp_retry", "compile", "qp_budget"},
+                    "qp_accept_tol", "qp_retry", "compile", "qp_budget", "qp_interface",
+                    "qp_cond_n"},
             "sqp": {"max_iter", "tol", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol", "qp_retry", "compile", "qp_budget"},
+                    "qp_accept_tol", "qp_retry", "compile", "qp_budget", "qp_interface",
+                    "qp_cond_n"},
             "ipopt": {"ipopt_options"}}
 
 
@@ -323,7 +333,11 @@ def build_solver(ocp: OCP, method: str = "rti", **options) -> MPCSolver:
             that did not converge; True: HPIPM's ``robust`` mode,
             :data:`~hypermpc.mpc._backends.HPIPM_RETRY`; False: none), ``qp_budget`` (at
             most this many HPIPM iterations per QP, no retry: a QP that stops there gives
-            its iterate with the status ``"over_budget"``) for ``"rti"``/``"sqp"``;
+            its iterate with the status ``"over_budget"``), ``qp_interface`` (``"auto"``,
+            default: HPIPM directly where possible, else through CasADi; ``"direct"``:
+            directly or raise; ``"casadi"``: ``casadi.conic``), ``qp_cond_n`` (the direct
+            interface's partial-condensing horizon: ``"auto"``, default ``⌈N/8⌉`` from
+            N = 16 on; an int; None: no condensing) for ``"rti"``/``"sqp"``;
             ``tol`` for ``"sqp"``; ``ipopt_options`` (without the ``ipopt.`` prefix) for
             ``"ipopt"``.
 
