@@ -62,7 +62,10 @@ def _library(cc: str) -> tuple[ctypes.CDLL | None, str]:
     wheel = Path(ca.__file__).resolve().parent
     if not any(wheel.glob("libhpipm.so*")):
         return None, f"no libhpipm in CasADi's wheel at {wheel}"
-    code = _SOURCE.read_bytes()
+    try:
+        code = _SOURCE.read_bytes()
+    except OSError as err:
+        return None, f"the interface's C source is missing ({err}); reinstall hypermpc"
     digest = hashlib.sha256(code + str(wheel).encode() + " ".join(_FLAGS).encode()
                             ).hexdigest()[:20]
     folder = cache_folder()
