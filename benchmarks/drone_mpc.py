@@ -3,10 +3,12 @@
 The tracking task's own OCP (``hypermpc.systems.drone.tracking``: the paper's weights,
 thrusts 0–13 N, dt = 0.01 s) in a closed loop on the nominal model: the plan's first
 thrusts are simulated with the OCP's RK4 step, the reference is a slow circle at 2 m, and
-the shifted plan warm-starts the next step. Three configurations: the solve alone with a
+the shifted plan warm-starts the next step. Four configurations: the solve alone with a
 constant θ trajectory (``drone_mpc_step_ms_n160``, p95 ``drone_mpc_step_p95_ms_n160``), the
-whole HyperMPC step with the quick preset's untrained HyperPM feeding the forces
-(``drone_hyperpm_mpc_*``: inference, solve, total), and the residual model's OCP
+same with the QP through CasADi's HPIPM interface instead of the direct one
+(``drone_mpc_step_ms_n160_casadi``), the whole HyperMPC step with the quick preset's
+untrained HyperPM feeding the forces (``drone_hyperpm_mpc_*``: inference, solve, total),
+and the residual model's OCP
 (``drone_res_mpc_step_ms_n160``: the network's 458 weights are parameters of every stage).
 
 Usage: ``python benchmarks/drone_mpc.py [--repeats 200]``; prints one JSON line.
@@ -86,6 +88,17 @@ def run(repeats: int = 200) -> dict:
     loop = _loop(ocp, constant, repeats)
     results["drone_mpc_step_ms_n160"], results["drone_mpc_step_p95_ms_n160"] = loop["solve"]
     results["drone_mpc_failures_n160"] = loop["failures"]
+
+    # the same loop with the QP through CasADi's interface: our step before the direct one
+    through_casadi = build_solver(ocp, "rti", qp_interface="casadi")
+
+    def casadi_step(x, k):
+        plan, status = through_casadi.solve(x, theta, _reference(ocp, k))
+        return plan, 0.0, status.solve_time_s, status.success
+
+    loop = _loop(ocp, casadi_step, max(20, repeats // 2))
+    results["drone_mpc_step_ms_n160_casadi"], results["drone_mpc_step_p95_ms_n160_casadi"] = \
+        loop["solve"]
 
     rng = np.random.default_rng(0)
     normaliser = HistoryNormaliser.fit(QUADROTOR, rng.normal(size=(64, QUICK.history, 13)),

@@ -14,9 +14,12 @@ new random ±20 % trajectory every step (what HyperPM feeds), (c) IPOPT on (b) a
 (b') (b) with the paper's hard torque bound at N = 80; (d) HyperPM + MPC, the whole
 Algorithm-1 step on the swing-up OCP (inference, solve, total).
 ``--candidates`` also times the solver candidates that were compared for ``method="rti"``
-(FATROP then prints its banner once; the JSON is still the last line).
+(FATROP then prints its banner once; the JSON is still the last line); ``--condensing`` the
+direct HPIPM interface's partial-condensing horizons and CasADi's interface at N = 80 and
+350 (``mpc_step_ms_n{N}_cond{K}``, ``_none``, ``_casadi``).
 
-Usage: ``python benchmarks/mpc.py [--repeats 200] [--candidates]``; prints one JSON line.
+Usage: ``python benchmarks/mpc.py [--repeats 200] [--candidates] [--condensing]``; prints
+one JSON line.
 """
 
 from __future__ import annotations
@@ -208,7 +211,27 @@ def candidates(repeats: int, n_nodes: int = 80) -> dict:
     return out
 
 
-def run(repeats: int = 200, with_candidates: bool = False) -> dict:
+CONDENSING = (None, 5, 10, 20, 40, 80)
+"""Partial-condensing horizons timed by ``--condensing`` (None: HPIPM on every stage)."""
+
+
+def condensing(repeats: int) -> dict:
+    """Median step (ms) of the stage-wise soft-bound OCP at N = 80 and 350 per
+    partial-condensing horizon of the direct HPIPM interface, and through CasADi's
+    interface, interleaved in one closed loop per N (``docs/decisions.md``)."""
+    out = {}
+    for n in (80, N_EXPERIMENT):
+        ocp = pendulum_ocp(n)
+        solvers = {f"cond{c}" if c else "none": (build_solver(ocp, "rti", qp_cond_n=c), True)
+                   for c in CONDENSING if c is None or c < n}
+        solvers["casadi"] = (build_solver(ocp, "rti", qp_interface="casadi"), True)
+        for name, st in closed_loops(solvers, repeats).items():
+            out[f"mpc_step_ms_n{n}_{name}"] = st["median"]
+    return out
+
+
+def run(repeats: int = 200, with_candidates: bool = False,
+        with_condensing: bool = False) -> dict:
     """All figures of this benchmark as a flat dict (times in milliseconds)."""
     results = {"mpc_repeats": repeats}
     start = time.perf_counter()
@@ -248,6 +271,8 @@ def run(repeats: int = 200, with_candidates: bool = False) -> dict:
         results.update(hyperpm_loop(n, repeats))
     if with_candidates:
         results.update(candidates(repeats))
+    if with_condensing:
+        results.update(condensing(repeats))
     return results
 
 
@@ -256,5 +281,7 @@ if __name__ == "__main__":
     parser.add_argument("--repeats", type=int, default=200, help="timed closed-loop steps")
     parser.add_argument("--candidates", action="store_true",
                         help="also time the real-time solver candidates")
+    parser.add_argument("--condensing", action="store_true",
+                        help="also time the partial-condensing horizons")
     args = parser.parse_args()
-    print(json.dumps(run(args.repeats, args.candidates)))
+    print(json.dumps(run(args.repeats, args.candidates, args.condensing)))
