@@ -36,7 +36,10 @@ an exploding) solution. The slacks are extra controls of their stage and the sof
 are general constraints of that stage (``[gap_0, con_0, gap_1, con_1, …]``, the order HPIPM
 takes), at nodes ``soft_from_node … N − 1``; the earlier nodes and the terminal node keep the
 hard box (CasADi's HPIPM interface has no controls at the last stage to carry its slack).
-Plans and warm starts never contain the slacks; the solvers set them from the states.
+That is the transcription IPOPT and CasADi's QP interface solve; HPIPM called directly
+(:mod:`hypermpc.mpc._hpipm`) takes the same soft boxes as its own soft constraints instead,
+with the same penalty and nodes. Plans and warm starts never contain the slacks; the
+solvers set them from the states.
 """
 
 from __future__ import annotations
