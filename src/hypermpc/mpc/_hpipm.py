@@ -219,6 +219,8 @@ class HpipmOcpQP:
                         w.ctypes.data, x0.ctypes.data)
         step = np.empty(self.n_w)
         status = self.lib.hm_solve(self._handle, which, step.ctypes.data, self.info.ctypes.data)
+        if status == 0:  # converged: its residual is not needed
+            return step, 0, 0.0
         _, res_stat, res_eq, res_ineq, res_comp = self.info
         scale = max(1.0, float(np.max(np.abs(grad), initial=0.0)),
                     float(np.max(np.abs(grad_n), initial=0.0)))

@@ -72,12 +72,32 @@ def _stage_functions(ocp: OCP, regularisation: float) -> tuple[ca.Function, ca.F
     return stage, terminal
 
 
+def _over_the_horizon(ocp: OCP, stage: ca.Function, terminal: ca.Function):
+    """``(z, stage outputs, terminal outputs)``: the stage function mapped over the horizon
+    and the terminal one, as MX of one stacked input ``z = [w, x0, θ, x_ref]``."""
+    tr = ocp.transcription
+    n, nx, ns, rows = ocp.n_nodes, ocp.nx, ocp.n_soft, ocp.n_theta_rows
+    n_w = tr.w.shape[0]
+    z = ca.MX.sym("z", n_w + nx + ocp.n_params * rows + nx * (n + 1))
+    w = z[:n_w]
+    offset = n_w + nx
+    theta = ca.reshape(z[offset:offset + ocp.n_params * rows], ocp.n_params, rows)
+    x_ref = ca.reshape(z[offset + ocp.n_params * rows:], nx, n + 1)
+    body = ca.reshape(w[:n_w - nx], nx + ocp.nu + ns, n)
+    x_n = w[n_w - nx:]
+    x_next = ca.horzcat(body[:nx, 1:], x_n) if n > 1 else x_n
+    soft_on = ca.DM([[1.0 if ns and k >= ocp.soft_from_node else 0.0 for k in range(n)]])
+    args = [body, theta if rows == n else ca.repmat(theta, 1, n), x_ref[:, :n], x_next,
+            soft_on] + ([] if ocp.uniform else [ca.DM(ocp.intervals[None])])
+    return z, stage.map(n)(*args), terminal(x_n, x_ref[:, n])
+
+
 def build_linearisation(ocp: OCP, regularisation: float = 0.0, compile: bool = True
                         ) -> tuple[Linearisation, ca.Sparsity, ca.Sparsity]:
     """The linearisation of ``ocp`` and the sparsity of its Hessian and constraint Jacobian."""
     tr = ocp.transcription
     n, nx, nu, ns = ocp.n_nodes, ocp.nx, ocp.nu, ocp.n_soft
-    nv, rows = nu + ns, ocp.n_theta_rows
+    nv = nu + ns
     if not (compile and compiler() is not None):
         return _monolithic(ocp, regularisation)
     stage, terminal = _stage_functions(ocp, regularisation)
@@ -86,19 +106,8 @@ def build_linearisation(ocp: OCP, regularisation: float = 0.0, compile: bool = T
     if not (stage_compiled and terminal_compiled):
         return _monolithic(ocp, regularisation)
     n_w = tr.w.shape[0]
-    z = ca.MX.sym("z", n_w + nx + ocp.n_params * rows + nx * (n + 1))
+    z, (gaps, jac, grad, hess, con), (grad_n, hess_n) = _over_the_horizon(ocp, stage, terminal)
     w, x0 = z[:n_w], z[n_w:n_w + nx]
-    offset = n_w + nx
-    theta = ca.reshape(z[offset:offset + ocp.n_params * rows], ocp.n_params, rows)
-    x_ref = ca.reshape(z[offset + ocp.n_params * rows:], nx, n + 1)
-    body = ca.reshape(w[:n_w - nx], nx + nv, n)
-    x_n = w[n_w - nx:]
-    x_next = ca.horzcat(body[:nx, 1:], x_n) if n > 1 else x_n
-    soft_on = ca.DM([[1.0 if ns and k >= ocp.soft_from_node else 0.0 for k in range(n)]])
-    args = [body, theta if rows == n else ca.repmat(theta, 1, n), x_ref[:, :n], x_next,
-            soft_on] + ([] if ocp.uniform else [ca.DM(ocp.intervals[None])])
-    gaps, jac, grad, hess, con = stage.map(n)(*args)
-    grad_n, hess_n = terminal(x_n, x_ref[:, n])
 
     hessian = ca.diagcat(*ca.horzsplit(hess, nx + nv), hess_n)
     gradient = ca.vertcat(ca.vec(grad), grad_n)
@@ -142,23 +151,8 @@ def build_stage_blocks(ocp: OCP, regularisation: float = 0.0) -> ca.Function:
     :func:`build_linearisation`'s matrices before their assembly, for a QP solver that takes
     them stage by stage (:mod:`hypermpc.mpc._hpipm`, which compiles this function whole).
     """
-    tr = ocp.transcription
-    n, nx, nu, ns, rows = ocp.n_nodes, ocp.nx, ocp.nu, ocp.n_soft, ocp.n_theta_rows
     stage, terminal = _stage_functions(ocp, regularisation)
-    n_w = tr.w.shape[0]
-    z = ca.MX.sym("z", n_w + nx + ocp.n_params * rows + nx * (n + 1))
-    w = z[:n_w]
-    offset = n_w + nx
-    theta = ca.reshape(z[offset:offset + ocp.n_params * rows], ocp.n_params, rows)
-    x_ref = ca.reshape(z[offset + ocp.n_params * rows:], nx, n + 1)
-    body = ca.reshape(w[:n_w - nx], nx + nu + ns, n)
-    x_n = w[n_w - nx:]
-    x_next = ca.horzcat(body[:nx, 1:], x_n) if n > 1 else x_n
-    soft_on = ca.DM([[1.0 if ns and k >= ocp.soft_from_node else 0.0 for k in range(n)]])
-    args = [body, theta if rows == n else ca.repmat(theta, 1, n), x_ref[:, :n], x_next,
-            soft_on] + ([] if ocp.uniform else [ca.DM(ocp.intervals[None])])
-    gaps, jac, grad, hess, _ = stage.map(n)(*args)
-    grad_n, hess_n = terminal(x_n, x_ref[:, n])
+    z, (gaps, jac, grad, hess, _), (grad_n, hess_n) = _over_the_horizon(ocp, stage, terminal)
     outputs = [ca.densify(v) for v in (gaps, jac, grad, hess, grad_n, hess_n)]
     checksum = sum(ca.sum1(ca.vec(v)) for v in outputs)
     return ca.Function("hypermpc_stage_blocks", [z], [*outputs, checksum])
