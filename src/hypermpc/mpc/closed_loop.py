@@ -187,6 +187,9 @@ class EpisodeResult:
         over_budget_steps: steps whose QP stopped at the solver's ``qp_budget``.
         period_ms: the control period, ms (a step over it — inference and solve — would
             miss its deadline on a real system).
+        plans: with ``keep_plans``, every step's :class:`~hypermpc.mpc.solver.Plan` (the
+            prediction the applied control came from); otherwise None.
+        stage_theta: with ``keep_plans``, ``[T, N, P]`` the stage-wise θ of every step.
     """
 
     x0: np.ndarray
@@ -203,6 +206,8 @@ class EpisodeResult:
     retried_steps: int = 0
     over_budget_steps: int = 0
     period_ms: float = float("nan")
+    plans: list | None = None
+    stage_theta: np.ndarray | None = None
 
     @property
     def over_period_steps(self) -> int:
@@ -218,14 +223,18 @@ class EpisodeResult:
         return self.score.success
 
 
-def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial) -> EpisodeResult:
-    """One episode from ``initial``: observe, predict θ, solve, apply, every period."""
+def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
+                keep_plans: bool = False) -> EpisodeResult:
+    """One episode from ``initial``: observe, predict θ, solve, apply, every period.
+
+    ``keep_plans`` also records every step's plan and stage-wise θ (to see what the
+    controller expected at each step; ``N·(nx + nu + P)`` numbers a step)."""
     initial = np.asarray(initial, dtype=float)
     obs = plant.reset(task.begin_episode(initial))
     last = task.initial_control()
     controller.reset(task.predictor_state(obs), last)
     T = task.n_steps
-    states, hidden, thetas = [], [], []
+    states, hidden, thetas, plans, stage_theta = [], [], [], [], []
     applied = np.zeros((T, last.shape[0]))
     solve_ms, inference_ms = np.zeros(T), np.zeros(T)
     failed, inexact, retried, over_budget, statuses = 0, 0, 0, 0, {}
@@ -237,6 +246,9 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial) -> Epis
         control = task.applied_control(plan)
         applied[t] = control
         thetas.append(info.theta[0])
+        if keep_plans:
+            plans.append(plan)
+            stage_theta.append(np.array(info.theta, dtype=float))
         solve_ms[t], inference_ms[t] = info.solve_s * 1e3, info.inference_s * 1e3
         inexact += info.status.inexact_qp > 0
         retried += info.status.qp_retries > 0
@@ -253,7 +265,9 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial) -> Epis
     signals = {k: np.array([h[k] for h in hidden], dtype=float) for k in hidden[0]}
     return EpisodeResult(initial, states, applied, signals, np.asarray(thetas),
                          task.score(states, applied), failed, solve_ms, inference_ms,
-                         statuses, inexact, retried, over_budget, task.period * 1e3)
+                         statuses, inexact, retried, over_budget, task.period * 1e3,
+                         plans if keep_plans else None,
+                         np.asarray(stage_theta) if keep_plans else None)
 
 
 def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str | None = None

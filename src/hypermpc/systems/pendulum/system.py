@@ -128,6 +128,8 @@ SWINGUP = ClosedLoop(
              Option("--no-backlash", "Control the pendulum without backlash.", type=bool,
                     apply=lambda settings, _: replace(settings, backlash_deg=None)),
              Option("--method", "MPC solver.", "method", ("rti", "sqp", "ipopt")),
+             Option("--rti-iterations", "Gauss–Newton SQP iterations per step of --method "
+                    "rti (the paper's real-time iteration: 1).", "rti_iterations", int, 1),
              Option("--terminal-scale", "Terminal weight = this × Q (the paper: 10; the "
                     "reference code: 350).", "terminal_scale", float, 0.0),
              Option("--hard-torque-bound", "Hard |τ| ≤ 1 at every node (the paper's "
