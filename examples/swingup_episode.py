@@ -59,14 +59,15 @@ def replay(task, initial, applied: np.ndarray, torques: np.ndarray):
     return np.asarray(states), np.asarray(contact)
 
 
-def predict(run_dir: Path, history_states, history_controls, x0, torques) -> np.ndarray:
-    """A trained model's rollout of ``torques`` from ``x0`` after the given history."""
+def predict(run, history_states, history_controls, x0, torques) -> np.ndarray:
+    """A trained model's rollout of ``torques`` from ``x0`` after the given history;
+    ``run`` is ``(predictor, config)`` as :func:`~hypermpc.training.checkpoint.load_run`
+    returns them."""
     import jax.numpy as jnp
 
-    from hypermpc.training.checkpoint import load_run
     from hypermpc.training.core import Batch, parameter_basis, predict_batch
 
-    predictor, config = load_run(run_dir)
+    predictor, config = run
     n = min(config.horizon, len(torques) + 1)
     hist_x = np.asarray(history_states)[-config.history:]
     hist_u = np.asarray(history_controls)[-config.history:]
@@ -122,7 +123,8 @@ def main(argv=None) -> int:
     from hypermpc.training.checkpoint import load_run
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
-    history = max(load_run(args.runs / m)[1].history for m in models)
+    runs = {m: load_run(args.runs / m) for m in models}
+    history = max(config.history for _, config in runs.values())
     look = int(round(args.look_ahead / settings.dt))
     # from the first step with a full history for every model's prediction
     steps = [t for t in abandoned_steps(episode.plans, look) if t > history]
@@ -160,7 +162,7 @@ def main(argv=None) -> int:
     for name in models:
         for start in (at - 1, at):
             off = start - (at - 1)
-            pred = predict(args.runs / name, model_x[:start], episode.applied[:start],
+            pred = predict(runs[name], model_x[:start], episode.applied[:start],
                            real[off], torques[off:])
             n = min(look - off, pred.shape[0])
             print(f"{name:14s} {start:9d} {farthest(pred[:n, 0], direction):8.2f}  "
