@@ -136,7 +136,7 @@ def test_control_runs_a_trained_predictor_in_closed_loop(runner, data_dir, tmp_p
                                   str(out), "--episodes", "2", "--seconds", "0.2",
                                   "--nodes", "20", "--terminal-scale", "350",
                                   "--hard-torque-bound", "--qp-accept-tol", "0",
-                                  "--rti-iterations", "2"])
+                                  "--rti-iterations", "2", "--qp-cond-n", "5"])
     assert result.exit_code == 0, result.output
     report = json.loads((out / "control.json").read_text())
     assert report["controller"] == "const_l" and len(report["episodes"]) == 2
@@ -144,6 +144,7 @@ def test_control_runs_a_trained_predictor_in_closed_loop(runner, data_dir, tmp_p
     assert report["settings"]["soft_torque"] is None
     assert report["settings"]["qp_accept_tol"] == 0
     assert report["settings"]["rti_iterations"] == 2
+    assert report["settings"]["qp_cond_n"] == 5
     assert report["mpc"]["const_l"]["n_episodes"] == 2
     assert (out / "figures" / "mpc_swingup.png").exists()
     result = runner.invoke(main, ["control", "pendulum", "--model", str(tmp_path), "--out",

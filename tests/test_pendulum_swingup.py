@@ -3,9 +3,11 @@
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from conftest import assert_close, write_constant_run
 
 from hypermpc.models import PENDULUM
+from hypermpc.mpc import build_solver
 from hypermpc.mpc.closed_loop import Plant, run_controller
 from hypermpc.systems.pendulum.sim import MOTOR_INERTIA
 from hypermpc.systems.pendulum.swingup import SwingUp, SwingUpConfig, stage_costs
@@ -113,3 +115,14 @@ def test_the_exact_model_swings_up_on_a_coarse_grid_and_steps_are_timed_against_
     assert summary["over_period_step_fraction"] == np.mean(steps > 10.0)
     assert summary["step_ms_p95"] == np.percentile(steps, 95)
     assert all(e.period_ms == 10.0 for e in episodes)
+
+
+def test_the_qp_condensing_is_a_swing_up_setting():
+    """``qp_cond_n`` reaches the QP: "auto" is ⌈N/8⌉ stages, None no condensing."""
+    for setting, stages in (("auto", 4), (None, 0), (10, 10)):
+        task = SwingUp(replace(TINY, qp_cond_n=setting))
+        method, options = task.solver_options()
+        direct = build_solver(task.ocp(), method, **options)._backend.direct
+        if direct is None:
+            pytest.skip("HPIPM's direct interface is not built here (no C compiler)")
+        assert direct.cond_n == stages

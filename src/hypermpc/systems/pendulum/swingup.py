@@ -27,7 +27,8 @@ class SwingUpConfig:
     without backlash, ``terminal_scale`` 10 the paper's (the reference code's: 350).
     ``coarse_nodes`` None: the horizon is ``n_nodes`` intervals of ``dt``; M: the same
     horizon ``n_nodes·dt`` on M intervals, ``fine_nodes`` of ``dt`` and then growing
-    (:func:`~hypermpc.mpc.graded_intervals`)."""
+    (:func:`~hypermpc.mpc.graded_intervals`). ``qp_cond_n``: the QP's partial condensing
+    (``"auto"``: ⌈N/8⌉ stages, as acados; None: none)."""
 
     n_nodes: int = 350
     dt: float = 0.01
@@ -49,6 +50,7 @@ class SwingUpConfig:
     coarse_nodes: int | None = None
     fine_nodes: int = 20
     qp_budget: int | None = None
+    qp_cond_n: int | str | None = "auto"
 
     @property
     def intervals(self) -> np.ndarray | float:
@@ -116,6 +118,8 @@ class SwingUp(Task):
             options["max_iter"] = c.rti_iterations
         if c.method != "ipopt" and c.qp_budget is not None:
             options["qp_budget"] = c.qp_budget
+        if c.method != "ipopt" and c.qp_cond_n != "auto":
+            options["qp_cond_n"] = c.qp_cond_n
         return c.method, options
 
     def initial_conditions(self) -> np.ndarray:
