@@ -172,6 +172,31 @@ def test_evaluate_keeps_runs_apart_and_refuses_other_data(runner, data, const, t
     assert "warning:" in result.output and "other contents" in result.output
 
 
+def test_evaluate_split_all_takes_every_episode_of_held_out_data(runner, data, const, tmp_path):
+    from hypermpc.data import load_dataset, make_windows
+    from hypermpc.models import PENDULUM
+    from hypermpc.training.checkpoint import load_run
+
+    _, config = load_run(const)
+
+    def n_windows(path):
+        return len(make_windows(load_dataset(path, PENDULUM), config.history, config.horizon,
+                                config.stride_test).start)
+
+    held = generate_pendulum_data(tmp_path / "held", 3, seed=9, episode_s=1.0)
+    result = _ok(runner.invoke(main, ["evaluate", "--data", str(held), str(const), "--split",
+                                      "all", "--json", str(tmp_path / "held.json")]))
+    assert "warning" not in result.output
+    row = json.loads((tmp_path / "held.json").read_text())["const_l"]
+    assert row["n_windows"] == n_windows(held) and math.isfinite(row["error_mean"])
+    # the training data itself: every split at once, with a warning that it was trained on
+    result = _ok(runner.invoke(main, ["evaluate", "--data", str(data), str(const), "--split",
+                                      "all", "--json", str(tmp_path / "all.json")]))
+    assert "warning:" in result.output and "trained on" in result.output
+    assert json.loads((tmp_path / "all.json").read_text())["const_l"]["n_windows"] == \
+        n_windows(data)
+
+
 def test_control_refuses_a_run_that_never_improved_unless_forced(runner, const, tmp_path):
     run = tmp_path / "bad"
     run.mkdir()

@@ -124,7 +124,9 @@ def train(ctx, system, data_dir, run_dir, epochs, seed, init_run, resume, overwr
 @click.argument("run_dirs", nargs=-1, required=True, type=click.Path(exists=True,
                                                                      file_okay=False))
 @click.option("--split", default="test", show_default=True,
-              type=click.Choice(["train", "val", "test"]), help="Which split to evaluate.")
+              type=click.Choice(["train", "val", "test", "all"]),
+              help="Which split to evaluate; all: every episode of --data, for held-out "
+              "data (e.g. generated with another seed).")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None,
               help="Also write the prediction section as JSON to this file.")
 @click.option("--allow-other-data", is_flag=True,

@@ -65,10 +65,7 @@ def load_system_data(system: System, data_path: str | Path, preset: Preset,
         DataError: if the data cannot be loaded or lack episodes of the fixed split.
     """
     min_length = preset.history + preset.horizon if min_length is None else min_length
-    if system.data.load is not None:
-        dataset = system.data.load(data_path, min_length)
-    else:
-        dataset = load_dataset(data_path, system.model, min_length=min_length)
+    dataset = _load_dataset(system, data_path, min_length)
     fixed = system.data.fixed_split
     if fixed is not None:
         missing = sorted({i for ids in fixed.values() for i in ids} - set(dataset.ids))
@@ -78,6 +75,12 @@ def load_system_data(system: System, data_path: str | Path, preset: Preset,
         return dataset, {k: list(v) for k, v in fixed.items()}
     train, val, test = split_episodes(dataset.ids, seed=preset.split_seed)
     return dataset, {"train": train, "val": val, "test": test}
+
+
+def _load_dataset(system: System, data_path: str | Path, min_length: int) -> Dataset:
+    if system.data.load is not None:
+        return system.data.load(data_path, min_length)
+    return load_dataset(data_path, system.model, min_length=min_length)
 
 
 def split_windows(dataset: Dataset, ids, preset: Preset, split: str) -> Windows:
@@ -258,7 +261,9 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
 
     Each run is evaluated on its own windows (its history, horizon and stride). A run whose
     split is not the same data (episode ids and contents) as it was trained with is an
-    error unless ``allow_other_data`` (then a :class:`OtherDataWarning`).
+    error unless ``allow_other_data`` (then a :class:`OtherDataWarning`). ``split="all"``
+    evaluates every episode of held-out data (a :class:`OtherDataWarning` when it holds
+    the run's training episodes).
 
     Returns:
         ``row name -> {"metrics": PredictionMetrics, "errors", "predicted", "theta_half",
@@ -282,17 +287,24 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
                          "evaluate the runs of one system at a time")
     system = system_of(configs[0])
     min_length = min(c.history + c.horizon for c in configs)
-    preset = system.preset(configs[0].preset)
-    dataset, _ = load_system_data(system, data_path, preset, min_length=min_length)
+    dataset = _load_dataset(system, data_path, min_length)  # each run has its own split
     results: dict[str, dict] = {}
     for (predictor, config), run_dir, row in zip(loaded, run_dirs,
                                                  _row_names(configs, run_dirs), strict=True):
-        ids = list(config.split[split])
-        missing = sorted(set(ids) - set(dataset.ids))
+        if split == "all":
+            ids = list(dataset.ids)
+            if _holds_training_episodes(dataset, config):
+                warnings.warn(f"{run_dir}: {data_path} holds the episodes the run was "
+                              "trained on; --split all is meant for held-out data (e.g. "
+                              "generated with another seed)", OtherDataWarning, stacklevel=2)
+            missing = []
+        else:
+            ids = list(config.split[split])
+            missing = sorted(set(ids) - set(dataset.ids))
         if missing:
             raise DataError(f"{run_dir}: the {split} episodes {missing[:5]} are not in "
                             f"{data_path}; evaluate on the data the run was trained on")
-        stored = config.data.get("splits", {}).get(split)
+        stored = None if split == "all" else config.data.get("splits", {}).get(split)
         if stored is not None and stored != episodes_digest(dataset, ids):
             message = (f"{run_dir}: {data_path} is not the data the run was trained on (its "
                        f"{split} episodes have the same ids but other contents)")
@@ -319,6 +331,14 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
         # the reference's improvement is exactly 0 by definition, not -0.00 from rounding
         res["metrics"] = replace(metrics, improvement_pct=0.0) if is_ref else metrics
     return results
+
+
+def _holds_training_episodes(dataset, config: RunConfig) -> bool:
+    """Whether ``dataset`` holds the run's training episodes (same ids and contents)."""
+    ids = list(config.split.get("train", ()))
+    stored = config.data.get("splits", {}).get("train")
+    return bool(ids) and stored is not None and set(ids) <= set(dataset.ids) and \
+        stored == episodes_digest(dataset, ids)
 
 
 def _base_columns(predictor, config: RunConfig) -> tuple[int, ...] | None:
