@@ -66,9 +66,11 @@ PAPER = Preset("paper", train=TrainConfig(epochs=2000), predictors=_predictors(_
 QUICK = Preset("quick", train=TrainConfig(epochs=40, steps_per_epoch=200, lr=5e-3,
                                           lr_schedule="cosine"),
                predictors=_predictors(replace(_HYPERPM, gru_size=16)), n_episodes=360,
-               steps={"const_l": (12, 100), "const_s": (15, 200), "hd_s": (15, 200)},
+               steps={"const_l": (12, 100), "const_s": (15, 200), "hd_s": (15, 200),
+                      "res": (10, 200)},
                **_WINDOWS)
-"""8000 steps per long-horizon network model, a cosine decay from 5e-3, HyperPM's GRU 16."""
+"""8000 steps per long-horizon network model (``res``: 2000), a cosine decay from 5e-3,
+HyperPM's GRU 16."""
 TINY = Preset("tiny", history=20, horizon=40, stride_train=20, stride_val=40, stride_test=40,
               train=TrainConfig(epochs=2, steps_per_epoch=5, lr=2e-3),
               predictors=_predictors(_HYPERPM, batch=16), n_episodes=12)
