@@ -1,51 +1,181 @@
-"""Training-step time of the pendulum HyperPM: batch 128, 250-step horizon, CPU, float32.
+"""Training-step time of HyperPM and the residual models, with a roofline, CPU, float32.
 
-Usage: ``python benchmarks/train_step.py`` (prints one JSON line).
+Each predictor is timed in two configurations in the same run:
+
+- ``epoch``: what training does, :func:`~hypermpc.training.core.make_train_epoch`, many
+  steps per jitted call under ``lax.scan`` (``--steps-per-call`` of them);
+- ``per_call``: one jitted call per step (:func:`~hypermpc.training.core.make_train_step`),
+  the configuration training used before, with the predictor's pytree flattened and the
+  batch gathered on the host at every step.
+
+The step's arithmetic is XLA's cost analysis of the compiled step (``flops``); the achieved
+rate is compared with a float32 matrix product measured in the same run (the rate this
+machine attains on dense arithmetic), so ``*_roofline_fraction`` says how far from that
+limit a step runs. ``--unroll`` adds the ``epoch`` configuration with other scan unroll
+factors of the rollout (how the default of 1 was chosen).
+
+Usage: ``python benchmarks/train_step.py [--system pendulum|drone|all] [--unroll 2,4]``;
+the last printed line is one JSON object.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
-from _common import HORIZON, median_ms, paper_hyperpm, random_windows
+from _common import median_ms
 
+from hypermpc.models import PENDULUM, QUADROTOR
+from hypermpc.predictors import HistoryNormaliser, build_predictor
 from hypermpc.training.core import (
     Batch,
     make_optimizer,
+    make_train_epoch,
     make_train_step,
     parameter_basis,
     partition,
 )
 
+BATCH = 128
 
-def run(batch_size: int = 128, repeats: int = 30) -> dict:
-    predictor = paper_hyperpm()
+
+def _windows(model, history: int, horizon: int, n: int, seed: int = 0) -> Batch:
+    """Random windows with the shapes and rough scales of the system's data."""
+    rng = np.random.default_rng(seed)
+    hs = rng.normal(size=(n, history, model.nx))
+    states = rng.normal(size=(n, horizon, model.nx))
+    if model is QUADROTOR:  # a level attitude, thrusts near hover
+        hs[..., 3:7] = states[..., 3:7] = [1.0, 0.0, 0.0, 0.0]
+        hc = rng.uniform(3.0, 6.0, (n, history, model.nu))
+        pc = rng.uniform(3.0, 6.0, (n, horizon, model.nu))
+    else:
+        states[..., 1] *= 5.0
+        hc = rng.uniform(-1, 1, (n, history, model.nu))
+        pc = rng.uniform(-1, 1, (n, horizon, model.nu))
+    return Batch(*(jnp.asarray(a, jnp.float32) for a in (hs, hc, pc, states)))
+
+
+def _predictor(system: str, name: str):
+    if system == "pendulum":
+        from hypermpc.systems.pendulum.system import PAPER as preset
+        model, weights = PENDULUM, np.ones(PENDULUM.nx)
+    else:
+        from hypermpc.systems.drone.system import DRONE_SYSTEM
+        from hypermpc.systems.drone.system import QUICK as preset
+        model, weights = QUADROTOR, np.asarray(DRONE_SYSTEM.state_weights, float)
+    data = _windows(model, preset.history, preset.horizon, 4 * BATCH)
+    normaliser = HistoryNormaliser.fit(model, np.asarray(data.history_states),
+                                       np.asarray(data.history_controls))
+    spec = preset.spec(name)
+    theta_init = None
+    if spec.residual is not None:  # on top of a (here untrained) residual network
+        res = build_predictor(preset.spec(spec.init_from), model, normaliser,
+                              horizon=preset.horizon, key=jax.random.PRNGKey(1))
+        theta_init = np.asarray(res.theta_const)
+    predictor = build_predictor(spec, model, normaliser, horizon=preset.horizon,
+                                theta_init=theta_init, key=jax.random.PRNGKey(0))
+    return predictor, spec, data, preset.horizon, weights
+
+
+def matmul_gflops(n: int = 512, repeats: int = 20) -> float:
+    """The float32 rate of an ``n × n`` matrix product on this machine, GFLOP/s."""
+    a = jnp.asarray(np.random.default_rng(0).normal(size=(n, n)), jnp.float32)
+    f = jax.jit(lambda x: x @ x)
+    med, _ = median_ms(lambda: f(a).block_until_ready(), repeats)
+    return 2 * n**3 / (med * 1e-3) / 1e9
+
+
+def time_predictor(system: str, name: str, steps_per_call: int, unrolls=(), repeats: int = 5
+                   ) -> dict:
+    """``{config: ms per step}`` and the step's FLOP count for one predictor."""
+    predictor, spec, data, horizon, weights = _predictor(system, name)
     optimizer = make_optimizer(5e-4, 0.01, 5e-4, "global_norm")
     params, static = partition(predictor)
     opt_state = optimizer.init(params)
-    step = make_train_step(optimizer, basis=parameter_basis(predictor.n_control_points,
-                                                            HORIZON - 1),
-                           dt=0.01, n_steps=HORIZON - 1, weights=np.ones(2), n_reg=0.05)
-    batch = Batch(*(jax.numpy.asarray(a) for a in random_windows(batch_size)))
+    basis = parameter_basis(predictor.n_control_points, horizon - 1)
+    kwargs = dict(basis=basis, dt=0.01, n_steps=horizon - 1, weights=weights, n_reg=spec.n_reg)
+    n = data.states.shape[0]
+    order = np.stack([np.random.default_rng(s).permutation(n)[:BATCH]
+                      for s in range(steps_per_call)])
     key = jax.random.PRNGKey(0)
-    state = {"params": params, "opt": opt_state}
+    out = {}
+
+    step = make_train_step(optimizer, **kwargs)
+    first = data.take(jnp.asarray(order[0]))
     t0 = time.perf_counter()
-    jax.block_until_ready(step(params, static, opt_state, batch, key))
-    compile_s = time.perf_counter() - t0
+    compiled = jax.jit(lambda p, o, b, k: step(p, static, o, b, k)).lower(
+        params, opt_state, first, key).compile()
+    out["compile_s"] = time.perf_counter() - t0
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    out["flops"] = float(cost.get("flops", float("nan")))
 
-    def one():
-        p, o, m = step(state["params"], static, state["opt"], batch, key)
+    def per_call():
+        p, o, k = params, opt_state, key
+        for idx in order:
+            k, sub = jax.random.split(k)
+            p, o, m = step(p, static, o, data.take(jnp.asarray(idx)), sub)
         jax.block_until_ready(m["loss"])
-        state["params"], state["opt"] = p, o
 
-    med, p90 = median_ms(one, repeats)
-    return {"train_step_ms": med, "train_step_ms_p90": p90, "train_step_compile_s": compile_s,
-            "train_batch": batch_size, "train_horizon": HORIZON,
-            "cpu_devices": len(jax.devices("cpu"))}
+    per_call()
+    out["per_call"] = median_ms(per_call, repeats, warmup=1)[0] / steps_per_call
+
+    for unroll in (1, *unrolls):
+        epoch = make_train_epoch(optimizer, **kwargs, unroll=unroll)
+        order_j = jnp.asarray(order)
+
+        def whole(epoch=epoch, order_j=order_j):
+            jax.block_until_ready(epoch(params, static, opt_state, data, order_j, key)[3])
+
+        whole()
+        label = "epoch" if unroll == 1 else f"epoch_unroll{unroll}"
+        out[label] = median_ms(whole, repeats, warmup=1)[0] / steps_per_call
+    return out
+
+
+_CASES = {"pendulum": ("hyperpm", "const_l"), "drone": ("hyperpm", "res", "hyperpm_res")}
+
+
+def run(systems=("pendulum", "drone"), steps_per_call: int = 20, unrolls=()) -> dict:
+    peak = matmul_gflops()
+    results = {"matmul_gflops": peak, "train_batch": BATCH, "steps_per_call": steps_per_call,
+               "cpu_devices": len(jax.devices("cpu"))}
+    for system in systems:
+        for name in _CASES[system]:
+            t = time_predictor(system, name, steps_per_call, unrolls)
+            prefix = "train_step" if (system, name) == ("pendulum", "hyperpm") else \
+                f"{system}_train_step_{name}" if system == "drone" else f"train_step_{name}"
+            ms = t["epoch"]
+            gflops = t["flops"] / (ms * 1e-3) / 1e9
+            results.update({
+                f"{prefix}_ms": ms, f"{prefix}_ms_per_call": t["per_call"],
+                f"{prefix}_speedup_vs_per_call": t["per_call"] / ms,
+                f"{prefix}_mflop": t["flops"] / 1e6, f"{prefix}_gflops": gflops,
+                f"{prefix}_roofline_fraction": gflops / peak,
+                f"{prefix}_compile_s": t["compile_s"]})
+            for label, value in t.items():
+                if label.startswith("epoch_unroll"):
+                    results[f"{prefix}_ms_{label[len('epoch_'):]}"] = value
+    if "drone" in systems:
+        results["drone_train_step_hyperpm_res_over_res"] = (
+            results["drone_train_step_hyperpm_res_ms"] / results["drone_train_step_res_ms"])
+    return results
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--system", choices=("pendulum", "drone", "all"), default="all")
+    parser.add_argument("--steps-per-call", type=int, default=20)
+    parser.add_argument("--unroll", default="", help="extra unroll factors, e.g. 2,4")
+    args = parser.parse_args()
+    systems = ("pendulum", "drone") if args.system == "all" else (args.system,)
+    unrolls = tuple(int(u) for u in args.unroll.split(",") if u)
+    print(json.dumps(run(systems, args.steps_per_call, unrolls)))
 
 
 if __name__ == "__main__":
-    print(json.dumps(run()))
+    main()

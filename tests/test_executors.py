@@ -168,3 +168,39 @@ def test_training_jobs_ask_ray_for_the_gpus_given_and_the_others_for_none():
     assert executor.task_options("control:swingup:hyperpm", {})["num_gpus"] == 0.0
     assert executor.task_options("data:oracle", {"gpus": 1.0})["num_gpus"] == 1.0
     assert executor.task_options("train:x", {})["retry_exceptions"] is False
+
+
+def _affinity_after(seconds: float) -> tuple[int, ...]:
+    import os
+    import time
+
+    time.sleep(seconds)  # both jobs run at once, one per worker
+    return tuple(sorted(os.sched_getaffinity(0)))
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "sched_setaffinity")
+                    or len(__import__("os").sched_getaffinity(0)) < 2,
+                    reason="needs two cores and CPU affinity (Linux)")
+def test_two_process_workers_run_on_a_core_each():
+    import os
+
+    from hypermpc.experiment.executors import ProcessExecutor
+
+    cores = set(os.sched_getaffinity(0))
+    executor = ProcessExecutor(2)
+    assert executor.describe() == "2 processes, one core each"
+    try:
+        futures = [executor.submit(_affinity_after, (1.0,), name=f"j{i}", resources={})
+                   for i in range(2)]
+        seen = [f.result()[0] for f in futures]
+    finally:
+        executor.close()
+    assert all(len(s) == 1 and set(s) <= cores for s in seen)
+    assert seen[0] != seen[1]
+    unpinned = ProcessExecutor(2, pin=False)
+    assert unpinned.describe() == "2 processes"
+    try:
+        assert set(unpinned.submit(_affinity_after, (0.0,), name="j", resources={})
+                   .result()[0]) == cores
+    finally:
+        unpinned.close()

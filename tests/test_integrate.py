@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 from conftest import assert_close
 
-from hypermpc.integrate import half_step_times, rollout
+from hypermpc.integrate import SplitParameters, half_step_times, rollout, rollout_batch
 from hypermpc.models import PENDULUM
 
 
@@ -72,3 +72,74 @@ def test_rollout_gradient_under_vmap_matches_single():
     batched = jax.vmap(jax.grad(final_q, argnums=1), in_axes=(0, None))(x0s, theta)
     for i in range(3):
         assert_close(batched[i], jax.grad(final_q, argnums=1)(x0s[i], theta), rtol=1e-12)
+
+
+def _mixed_case(rng, b=4, k=12):
+    """A residual-like model: θ = [a (varies), w0, w1 (shared weights)]."""
+
+    def f(x, u, theta):
+        w = theta[1:3]  # a slice of shared entries: must stay unbatched under vmap
+        return jnp.stack([x[1], -theta[0] * x[0] + w[0] * jnp.tanh(x[1]) + w[1] * u[0]])
+
+    x0 = jnp.asarray(rng.normal(size=(b, 2)))
+    controls = jnp.asarray(rng.uniform(-1, 1, (k, b, 1)))
+    shared = jnp.asarray([9.0, 0.3, 0.7])
+    rows = jnp.asarray(rng.uniform(5, 10, (2 * k + 1, b, 1)))
+    return f, x0, controls, shared, rows
+
+
+def test_rollout_batch_equals_per_window_rollouts_with_shared_and_varying_parameters(rng):
+    f, x0, controls, shared, rows = _mixed_case(rng)
+    out = rollout_batch(f, x0, controls, shared, rows, (0,), 0.01)
+    for i in range(x0.shape[0]):
+        theta = jnp.concatenate([rows[:, i], jnp.broadcast_to(shared[1:], (rows.shape[0], 2))],
+                                axis=1)
+        assert_close(out[i], rollout(f, x0[i], controls[:, i], theta, 0.01), rtol=1e-13)
+    constant = rollout_batch(f, x0, controls, shared, None, (), 0.01)
+    for i in range(x0.shape[0]):
+        assert_close(constant[i], rollout(f, x0[i], controls[:, i], shared, 0.01,
+                                          n_steps=controls.shape[0]), rtol=1e-13)
+
+
+def test_rollout_batch_gradients_equal_the_per_window_gradients(rng):
+    f, x0, controls, shared, rows = _mixed_case(rng)
+
+    def batched(shared, rows):
+        return jnp.sum(rollout_batch(f, x0, controls, shared, rows, (0,), 0.01) ** 2)
+
+    def per_window(shared, rows):
+        total = 0.0
+        for i in range(x0.shape[0]):
+            theta = jnp.concatenate([rows[:, i], jnp.broadcast_to(shared[1:], (rows.shape[0],
+                                                                               2))], axis=1)
+            total = total + jnp.sum(rollout(f, x0[i], controls[:, i], theta, 0.01) ** 2)
+        return total
+
+    for a, b in zip(jax.grad(batched, argnums=(0, 1))(shared, rows),
+                    jax.grad(per_window, argnums=(0, 1))(shared, rows), strict=True):
+        assert_close(a, b, rtol=1e-11, atol=1e-14)
+
+
+def test_shared_parameters_stay_unbatched_under_vmap(rng):
+    b = 4
+    shared = jnp.asarray([2.0, 0.1, 0.2, 0.3, 0.4])  # θ = [rate (varies), W (2 × 2, shared)]
+    rows = jnp.asarray(rng.uniform(1, 2, (b, 1)))
+    x = jnp.asarray(rng.normal(size=(b, 2)))
+
+    def f(x, theta):
+        weights = theta[1:5].reshape(2, 2)
+        return -theta[0] * x + weights @ jnp.tanh(x)
+
+    def with_view(x, r):
+        return f(x, SplitParameters(shared, r, (0,)))
+
+    def assembled(x, r):
+        return f(x, jnp.concatenate([r, shared[1:]]))
+
+    view = SplitParameters(shared, rows[0], (0,))
+    assert_close(jnp.asarray(view), jnp.concatenate([rows[0], shared[1:]]), rtol=0)
+    assert len(view) == 5 and [float(v) for v in view][1:] == [0.1, 0.2, 0.3, 0.4]
+    assert_close(jax.vmap(with_view)(x, rows), jax.vmap(assembled)(x, rows), rtol=1e-15)
+    # the weights stay one [2, 2] matrix for the whole batch, not one copy per window
+    assert f"f64[{b},2,2]" not in str(jax.make_jaxpr(jax.vmap(with_view))(x, rows))
+    assert f"f64[{b},2,2]" in str(jax.make_jaxpr(jax.vmap(assembled))(x, rows))

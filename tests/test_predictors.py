@@ -165,3 +165,41 @@ def test_parameter_trajectory_fn_matches_the_spline_and_extends_with_theta_const
     assert (times > horizon).any()
     assert_close(theta[times > horizon], np.tile(model.theta_const, ((times > horizon).sum(),
                                                                      1)))
+
+
+def test_gru_encoder_is_the_equinox_cell_applied_in_sequence():
+    from hypermpc.predictors._base import GRUEncoder
+
+    enc = GRUEncoder(4, 6, key=jax.random.PRNGKey(3))
+    enc = jax.tree_util.tree_map(
+        lambda a: a.astype(jnp.float64) if eqx.is_inexact_array(a) else a, enc)
+    feats = jnp.asarray(np.random.default_rng(0).normal(size=(9, 4)))
+    h = jnp.zeros(6)
+    for t in range(9):
+        h = enc.cell(feats[t], h)
+    assert_close(enc(feats), h, rtol=1e-13)
+
+
+@pytest.mark.parametrize("spec", [
+    PredictorSpec("hd_l", "long", 8, architecture=HyperDynamicsConfig(4, 8)),
+    PredictorSpec("hyperpm", "long", 8, 0.05, HyperPMConfig(10, 4, 6, 16, delta_max=0.5)),
+])
+def test_varying_points_are_the_varying_columns_of_the_full_points(spec):
+    from hypermpc.models import QUADROTOR
+
+    for model in (PENDULUM, QUADROTOR):  # every parameter varies / only the forces vary
+        norm = HistoryNormaliser.fit(model, np.ones((1, model.nx)), np.ones((1, model.nu)))
+        pred = build_predictor(spec, model, norm, horizon=H, key=jax.random.PRNGKey(0),
+                               dtype=jnp.float64)
+        rng = np.random.default_rng(1)
+        args = (jnp.asarray(rng.normal(size=(T_O, model.nx))),
+                jnp.asarray(rng.normal(size=(T_O, model.nu))),
+                jnp.asarray(rng.normal(size=(H, model.nu))))
+        full, _ = pred(*args)
+        points, _ = pred.varying_points(*args)
+        varying = list(pred.varying)
+        assert varying == list(model.varying_indices)
+        assert_close(full[:, varying], points, rtol=0)
+        others = np.asarray([i for i in range(model.n_params) if i not in varying], dtype=int)
+        assert_close(full[:, others], np.broadcast_to(pred.theta_const[others],
+                                                      (full.shape[0], others.size)), rtol=0)

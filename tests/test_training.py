@@ -134,3 +134,45 @@ def test_nan_loss_stops_and_keeps_the_best_checkpoint(no_backlash_windows, tmp_p
     history = ckpt.RunHistory.read(run_dir)
     assert history.status == "diverged" and "loss nan" in history.reason
     assert np.isfinite(np.asarray(info.value.result.predictor.theta_const)).all()
+
+
+def test_an_epoch_call_takes_the_same_steps_as_one_call_per_step():
+    from hypermpc.training.core import (
+        Batch,
+        make_optimizer,
+        make_train_epoch,
+        make_train_step,
+        parameter_basis,
+        partition,
+    )
+
+    rng = np.random.default_rng(0)
+    n, history, horizon = 24, 6, 20
+    data = Batch(*(jax.numpy.asarray(a) for a in (
+        rng.normal(size=(n, history, 2)), rng.uniform(-1, 1, (n, history, 1)),
+        rng.uniform(-1, 1, (n, horizon, 1)), rng.normal(size=(n, horizon, 2)))))
+    norm = HistoryNormaliser.fit(PENDULUM, np.asarray(data.history_states),
+                                 np.asarray(data.history_controls))
+    spec = PredictorSpec("hyperpm", "long", 8, 0.05, HyperPMConfig(6, 4, 4, 8))
+    predictor = build_predictor(spec, PENDULUM, norm, horizon=horizon,
+                                key=jax.random.PRNGKey(0), dtype=jax.numpy.float64)
+    optimizer = make_optimizer(1e-2, 0.01, 1.0, "global_norm")
+    params, static = partition(predictor)
+    kwargs = dict(basis=parameter_basis(6, horizon - 1), dt=0.01, n_steps=horizon - 1,
+                  weights=np.ones(2), n_reg=0.05)
+    order = np.stack([rng.permutation(n)[:8] for _ in range(4)])
+    key = jax.random.PRNGKey(5)
+
+    step = make_train_step(optimizer, **kwargs)
+    p, o, k, losses = params, optimizer.init(params), key, []
+    for idx in order:
+        k, sub = jax.random.split(k)
+        p, o, m = step(p, static, o, data.take(jax.numpy.asarray(idx)), sub)
+        losses.append(float(m["loss"]))
+    epoch = make_train_epoch(optimizer, **kwargs)
+    p2, _, k2, metrics = epoch(params, static, optimizer.init(params), data,
+                               jax.numpy.asarray(order), key)
+    np.testing.assert_allclose(np.asarray(metrics["loss"]), losses, rtol=1e-12)
+    np.testing.assert_array_equal(np.asarray(k2), np.asarray(k))
+    for a, b in zip(jax.tree_util.tree_leaves(p2), jax.tree_util.tree_leaves(p), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-10, atol=1e-14)

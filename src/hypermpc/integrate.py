@@ -15,7 +15,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-__all__ = ["rk4_step", "rollout", "half_step_times"]
+__all__ = ["rk4_step", "rollout", "rollout_batch", "SplitParameters", "half_step_times"]
 
 Dynamics = Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
 
@@ -85,3 +85,93 @@ def rollout(f: Dynamics, x0: jax.Array, controls: jax.Array, theta: jax.Array,
 
     _, traj = jax.lax.scan(body, x0, xs, unroll=unroll)
     return jnp.concatenate([x0[None], traj], axis=0)
+
+
+class SplitParameters:
+    """A parameter vector ``θ [P]`` read by a model as ``theta[i]`` / ``theta[a:b]``, whose
+    entries come either from ``shared`` (the same for every window of a batch) or from
+    ``rows`` (the varying parameters of one window).
+
+    Under ``vmap`` over windows the shared entries stay unbatched, so a model that reads a
+    frozen residual network's weights out of θ multiplies one matrix with the batch instead
+    of one copy per window. Anything but indexing sees the assembled vector.
+    """
+
+    def __init__(self, shared: jax.Array, rows: jax.Array, varying: tuple[int, ...]):
+        self.shared, self.rows = shared, rows
+        self._position = {c: j for j, c in enumerate(varying)}
+        self.shape = shared.shape
+        self.ndim = 1
+        self.dtype = jnp.result_type(shared.dtype, rows.dtype)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            indices = range(len(self))[index]
+            if not any(i in self._position for i in indices):
+                return self.shared[index]
+            return jnp.stack([self[i] for i in indices])
+        i = int(index) + (len(self) if int(index) < 0 else 0)
+        return self.rows[self._position[i]] if i in self._position else self.shared[i]
+
+    def __jax_array__(self):
+        return jnp.stack(list(self))
+
+
+def _parameters(shared, rows, varying: tuple[int, ...]):
+    if varying == tuple(range(shared.shape[0])):
+        return rows
+    return SplitParameters(shared, rows, varying)
+
+
+def rollout_batch(f: Dynamics, x0: jax.Array, controls: jax.Array, shared: jax.Array,
+                  rows: jax.Array | None, varying: tuple[int, ...], dt: float,
+                  unroll: int = 1) -> jax.Array:
+    """RK4 rollouts of a batch of windows, time-major under one ``lax.scan``.
+
+    Args:
+        f: ``f(x [nx], u [nu], theta [P]) -> ẋ`` for one sample.
+        x0: ``[B, nx]`` initial states.
+        controls: ``[K, B, nu]`` controls per step (time-major).
+        shared: ``[P]`` parameters shared by every window and step (θ_const).
+        rows: ``[2K + 1, B, V]`` the varying parameters at the half steps (see the module
+            docstring), or None when nothing varies (then only ``shared`` is used).
+        varying: the ``V`` parameter indices ``rows`` holds, increasing.
+        dt: step length (s).
+        unroll: ``lax.scan`` unroll factor (performance only).
+
+    Returns:
+        ``[B, K + 1, nx]`` states, ``[:, 0]`` is ``x0``.
+    """
+    varying = tuple(varying)
+    if rows is None or not varying:
+        step_in = (controls,)
+
+        def step(x, u):
+            return rk4_step(f, x, u, shared, shared, shared, dt)
+    else:
+        if rows.shape[0] != 2 * controls.shape[0] + 1:
+            raise ValueError(f"rows must have 2K + 1 = {2 * controls.shape[0] + 1} half steps "
+                             f"for {controls.shape[0]} control steps, got {rows.shape[0]}")
+        if list(varying) != sorted(set(varying)):
+            raise ValueError(f"varying must be increasing parameter indices, got {varying}")
+        step_in = (controls, rows[0:-1:2], rows[1::2], rows[2::2])
+
+        def step(x, u, r0, rm, r1):
+            return rk4_step(f, x, u, _parameters(shared, r0, varying),
+                            _parameters(shared, rm, varying), _parameters(shared, r1, varying),
+                            dt)
+
+    batched = jax.vmap(step)
+
+    def body(x, inputs):
+        x_next = batched(x, *inputs)
+        return x_next, x_next
+
+    _, traj = jax.lax.scan(body, x0, step_in, unroll=unroll)
+    return jnp.concatenate([x0[:, None], jnp.swapaxes(traj, 0, 1)], axis=1)

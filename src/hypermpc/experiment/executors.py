@@ -62,17 +62,34 @@ def run_timed(fn: Callable[..., Any], args: tuple, cwd: str | None = None) -> tu
     return fn(*args), time.perf_counter() - t0
 
 
+def _pin_worker(counter, cores: tuple[int, ...]) -> None:
+    """Pool initializer: the ``i``-th worker started runs on core ``cores[i % len]``."""
+    with counter.get_lock():
+        index = counter.value
+        counter.value += 1
+    os.sched_setaffinity(0, {cores[index % len(cores)]})
+
+
+def _cores() -> tuple[int, ...]:
+    return tuple(sorted(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else ()
+
+
 class ProcessExecutor:
     """Worker processes on this machine (``spawn``: JAX's threads do not survive ``fork``).
 
     The processes start on the first job and stay until :meth:`close`, so every phase of an
-    experiment shares them.
+    experiment shares them. With ``pin`` (the default) and no more workers than cores, each
+    worker runs on a core of its own: two trainings that share both cores interfere, and
+    each runs markedly slower than on a core of its own
+    (``benchmarks/train_concurrency.py``).
     """
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, pin: bool = True) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self._workers = workers
+        cores = _cores()
+        self._cores = cores if pin and 1 < workers <= len(cores) else ()
         self._pool: concurrent.futures.ProcessPoolExecutor | None = None
 
     @property
@@ -80,13 +97,18 @@ class ProcessExecutor:
         return self._workers
 
     def describe(self) -> str:
-        return f"{self._workers} processes"
+        return f"{self._workers} processes" + (", one core each" if self._cores else "")
 
     def submit(self, fn, args, *, name, resources):
         del name, resources  # one job per process
         if self._pool is None:
+            context = multiprocessing.get_context("spawn")
+            pinning = {}
+            if self._cores:
+                pinning = dict(initializer=_pin_worker,
+                               initargs=(context.Value("i", 0), self._cores))
             self._pool = concurrent.futures.ProcessPoolExecutor(
-                self._workers, mp_context=multiprocessing.get_context("spawn"))
+                self._workers, mp_context=context, **pinning)
         return self._pool.submit(run_timed, fn, args)
 
     def close(self) -> None:

@@ -19,6 +19,7 @@ import numpy as np
 from hypermpc.models import DynamicsModel
 
 __all__ = [
+    "full_points",
     "Frozen",
     "Predictor",
     "HistoryNormaliser",
@@ -28,6 +29,19 @@ __all__ = [
     "from_raw",
     "small_normal",
 ]
+
+
+def full_points(theta_const: jax.Array, points: jax.Array, varying: tuple[int, ...]
+                ) -> jax.Array:
+    """Control points ``[n, P]``: ``points [n, V]`` in the ``varying`` columns, θ_const in
+    the others (one row when nothing varies)."""
+    n_params = theta_const.shape[0]
+    if len(varying) == n_params:
+        return points
+    if not varying:
+        return theta_const[None, :]
+    rows = jnp.broadcast_to(theta_const, (points.shape[0], n_params))
+    return rows.at[:, jnp.asarray(varying)].set(points)
 
 
 class Frozen(eqx.Module):
@@ -123,7 +137,12 @@ class HistoryNormaliser(eqx.Module):
 
 
 class GRUEncoder(eqx.Module):
-    """One-layer GRU over the normalised history; returns the last hidden state ``[d_h]``."""
+    """One-layer GRU over the normalised history; returns the last hidden state ``[d_h]``.
+
+    The gates are those of ``eqx.nn.GRUCell`` (whose parameters it holds); the input
+    projection ``W_ih x_t + b`` is one matrix product for the whole history, outside the
+    recurrence, so each of the ``T_o`` sequential steps computes only ``W_hh h``.
+    """
 
     cell: eqx.nn.GRUCell
 
@@ -131,12 +150,20 @@ class GRUEncoder(eqx.Module):
         self.cell = eqx.nn.GRUCell(n_features, hidden_size, key=key)
 
     def __call__(self, features: jax.Array) -> jax.Array:
-        def body(h, x):
-            return self.cell(x, h), None
+        cell = self.cell
+        size = cell.hidden_size
+        bias, bias_n = (cell.bias, cell.bias_n) if cell.use_bias else (0.0, 0.0)
+        inputs = features @ cell.weight_ih.T + bias  # [T_o, 3 d_h]
 
-        dtype = jnp.result_type(features.dtype, self.cell.weight_hh.dtype)
-        h0 = jnp.zeros((self.cell.hidden_size,), dtype)
-        h, _ = jax.lax.scan(body, h0, features)
+        def body(h, igates):
+            hgates = cell.weight_hh @ h
+            reset = jax.nn.sigmoid(igates[:size] + hgates[:size])
+            update = jax.nn.sigmoid(igates[size:2 * size] + hgates[size:2 * size])
+            new = jnp.tanh(igates[2 * size:] + reset * (hgates[2 * size:] + bias_n))
+            return new + update * (h - new), None
+
+        dtype = jnp.result_type(features.dtype, cell.weight_hh.dtype)
+        h, _ = jax.lax.scan(body, jnp.zeros((size,), dtype), inputs.astype(dtype))
         return h
 
 
@@ -144,11 +171,24 @@ class Predictor(eqx.Module):
     """Base class: ``(history, planned controls) -> parameter control points``.
 
     Subclasses have the static fields ``model`` (the dynamics model whose parameters they
-    predict) and ``n_control_points``, and implement :meth:`__call__` and
-    :attr:`theta_const`.
+    predict), ``n_control_points`` and ``varying`` (the indices of the parameters whose
+    values may differ between windows or over the horizon; the others are
+    :attr:`theta_const` for every window), and implement :meth:`varying_points` and
+    :attr:`theta_const`. :meth:`__call__` assembles the full control points from both;
+    training evaluates the two halves apart so that the shared parameters (e.g. a frozen
+    residual network's weights) are not copied per window and half step.
     """
 
     @abc.abstractmethod
+    def varying_points(self, history_states: jax.Array, history_controls: jax.Array,
+                       planned_controls: jax.Array, *, key: jax.Array | None = None,
+                       training: bool = False) -> tuple[jax.Array, jax.Array]:
+        """The control points of the varying parameters only: ``([n, V], deviation)``.
+
+        Same arguments as :meth:`__call__`; ``V = len(self.varying)`` (zero for constant
+        predictors, whose control points are ``theta_const`` alone).
+        """
+
     def __call__(self, history_states: jax.Array, history_controls: jax.Array,
                  planned_controls: jax.Array, *, key: jax.Array | None = None,
                  training: bool = False) -> tuple[jax.Array, jax.Array]:
@@ -167,6 +207,9 @@ class Predictor(eqx.Module):
             over the horizon, and the deviations the L1 regulariser n_reg penalises
             (``Δ - 1`` for HyperPM, zeros for models without a regulariser).
         """
+        points, deviation = self.varying_points(history_states, history_controls,
+                                                planned_controls, key=key, training=training)
+        return full_points(self.theta_const, points, self.varying), deviation
 
     @property
     @abc.abstractmethod

@@ -26,6 +26,7 @@ class ConstantPredictor(Predictor):
     positive: Frozen
     learnable: Frozen
     n_control_points: int = eqx.field(static=True, default=1)
+    varying: tuple[int, ...] = eqx.field(static=True, default=())
 
     def __init__(self, model: DynamicsModel, theta_init: np.ndarray | None = None):
         self.model = model
@@ -42,6 +43,11 @@ class ConstantPredictor(Predictor):
     def theta_const(self) -> jax.Array:
         raw = jnp.where(self.learnable.value, self.raw, self.initial_raw.value)
         return from_raw(raw, self.positive.value)
+
+    def varying_points(self, history_states, history_controls, planned_controls, *, key=None,
+                       training=False):
+        return (jnp.zeros((1, 0), self.raw.dtype),
+                jnp.zeros((1, self.model.n_params), self.raw.dtype))
 
     def __call__(self, history_states, history_controls, planned_controls, *, key=None,
                  training=False):

@@ -18,6 +18,7 @@ from hypermpc.predictors._base import (
     GRUEncoder,
     HistoryNormaliser,
     Predictor,
+    full_points,
     small_normal,
 )
 
@@ -64,16 +65,20 @@ class HyperDynamicsPredictor(Predictor):
     def theta_const(self) -> jax.Array:
         return self.theta_base.value
 
-    def __call__(self, history_states, history_controls, planned_controls, *, key=None,
-                 training=False):
+    def varying_points(self, history_states, history_controls, planned_controls, *, key=None,
+                       training=False):
         h = self.encoder(self.normaliser(history_states, history_controls))
         for lin in self.layers[:-1]:
             h = jax.nn.relu(lin(h))
         out = self.layers[-1](h)
+        index = np.asarray(self.varying)
         if len(self.varying) == self.model.n_params:
-            delta = jnp.where(self.learnable.value, out, 0.0)
-        else:  # only the parameters the model lets vary get an output
-            delta = jnp.zeros(self.model.n_params, out.dtype).at[jnp.asarray(self.varying)].set(
-                out)
-        theta = (self.theta_base.value + delta)[None, :]
-        return theta, jnp.zeros_like(theta)
+            out = jnp.where(self.learnable.value, out, 0.0)
+        points = (self.theta_base.value[index] + out)[None, :]
+        return points, jnp.zeros((1, self.model.n_params), points.dtype)
+
+    def __call__(self, history_states, history_controls, planned_controls, *, key=None,
+                 training=False):
+        points, deviation = self.varying_points(history_states, history_controls,
+                                                planned_controls, key=key, training=training)
+        return full_points(self.theta_base.value, points, self.varying), deviation

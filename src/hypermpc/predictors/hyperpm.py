@@ -204,16 +204,12 @@ class HyperPMPredictor(Predictor):
             delta = delta.at[-1].set(1.0)
         return delta
 
-    def __call__(self, history_states, history_controls, planned_controls, *, key=None,
-                 training=False):
+    def varying_points(self, history_states, history_controls, planned_controls, *, key=None,
+                       training=False):
         delta = self.deltas(history_states, history_controls, planned_controls, key=key,
                             training=training)
-        theta_const = self.theta_const
-        if len(self.varying) == self.model.n_params and not self.model.additive_mask.any():
-            return theta_const[None, :] * delta, delta - 1.0  # every parameter relative
-        index = jnp.asarray(self.varying)
-        base = theta_const[index][None, :]
+        base = self.theta_const[np.asarray(self.varying)][None, :]
         deviation = delta - 1.0
-        varying = jnp.where(self.additive.value, base + deviation, base * delta)
-        theta = jnp.broadcast_to(theta_const, (delta.shape[0], theta_const.shape[0]))
-        return theta.at[:, index].set(varying), deviation
+        if not self.model.additive_mask.any():  # every varying parameter relative
+            return base * delta, deviation
+        return jnp.where(self.additive.value, base + deviation, base * delta), deviation

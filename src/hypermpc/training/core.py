@@ -16,7 +16,7 @@ import numpy as np
 import optax
 
 from hypermpc.bspline import basis_matrix
-from hypermpc.integrate import rollout
+from hypermpc.integrate import rollout_batch
 from hypermpc.predictors import Predictor, trainable_filter
 
 __all__ = [
@@ -26,6 +26,7 @@ __all__ = [
     "window_errors",
     "make_optimizer",
     "make_train_step",
+    "make_train_epoch",
     "make_eval_fn",
     "partition",
 ]
@@ -50,8 +51,13 @@ def parameter_basis(n_control_points: int, n_steps: int) -> np.ndarray:
 
 def predict_batch(predictor: Predictor, batch: Batch, basis: jax.Array, dt: float,
                   n_steps: int, *, key: jax.Array | None = None, training: bool = False,
-                  unroll: int = 1):
+                  unroll: int = 1, with_theta: bool = True,
+                  columns: tuple[int, ...] | None = None):
     """Predict states over ``n_steps`` RK4 steps for every window of a batch.
+
+    The predictor's shared parameters (θ_const of everything that does not vary) enter the
+    rollout once for the whole batch; only the varying ones are evaluated per window at the
+    half steps (:func:`hypermpc.integrate.rollout_batch`).
 
     Args:
         predictor: any predictor.
@@ -62,31 +68,50 @@ def predict_batch(predictor: Predictor, batch: Batch, basis: jax.Array, dt: floa
         n_steps: number of RK4 steps to roll out.
         key: PRNG key (training noise).
         training: enables training-only behaviour (σ_robust noise).
+        unroll: ``lax.scan`` unroll factor of the rollout.
+        with_theta: also return the parameters at the half steps (evaluation, figures).
+        columns: the parameters of that θ returned (default all).
 
     Returns:
-        ``(states [B, n_steps + 1, nx], deviation [B, n, P], theta)`` with ``theta`` the
-        half-step parameters ``[B, 2·n_steps + 1, P]``, or ``[B, 1, P]`` for predictors with
-        one control point (constant over the horizon).
+        ``(states [B, n_steps + 1, nx], deviation [B, n, ·], theta)`` with ``theta`` the
+        half-step parameters ``[B, 2·n_steps + 1, P]``, or ``[B, 1, P]`` for predictors
+        whose parameters do not vary (constant over the horizon), or None without
+        ``with_theta``.
     """
     dt = float(dt)  # a NumPy float64 would promote float32 states under x64
     n_batch = batch.states.shape[0]
     keys = (jax.random.split(key, n_batch) if key is not None
             else jnp.zeros((n_batch, 2), jnp.uint32))
-    f = predictor.model.f_jax
-    rows = basis[: 2 * n_steps + 1]
+    varying = tuple(predictor.varying)
+    shared = predictor.theta_const
 
-    constant = predictor.n_control_points == 1
+    def one(hs, hc, pc, k):
+        return predictor.varying_points(hs, hc, pc, key=k if key is not None else None,
+                                        training=training)
 
-    def one(hs, hc, pc, x0, k):
-        cp, dev = predictor(hs, hc, pc, key=k if key is not None else None, training=training)
-        if constant:  # θ held over the horizon: do not materialise it per half step
-            states = rollout(f, x0, pc, cp[0], dt, unroll=unroll, n_steps=n_steps)
-            return states, dev, cp
-        theta_half = rows @ cp
-        return rollout(f, x0, pc, theta_half, dt, unroll=unroll), dev, theta_half
-
-    return jax.vmap(one)(batch.history_states, batch.history_controls, batch.controls,
-                         batch.states[:, 0], keys)
+    points, deviation = jax.vmap(one)(batch.history_states, batch.history_controls,
+                                      batch.controls, keys)
+    rows = None
+    if varying:  # [2K + 1, B, V], time-major as the rollout scans
+        rows = jnp.einsum("hn,bnv->hbv", basis[: 2 * n_steps + 1], points)
+    controls = jnp.swapaxes(batch.controls[:, :n_steps], 0, 1)
+    states = rollout_batch(predictor.model.f_jax, batch.states[:, 0], controls, shared, rows,
+                           varying, dt, unroll=unroll)
+    theta = None
+    if with_theta:
+        picked = np.arange(shared.shape[0]) if columns is None else np.asarray(columns)
+        dtype = shared.dtype if rows is None else jnp.result_type(shared, rows)
+        base = jnp.broadcast_to(shared[picked].astype(dtype), (
+            n_batch, 1 if rows is None else rows.shape[0], picked.size))
+        theta = base
+        if rows is not None:
+            where = [(k, varying.index(c)) for k, c in enumerate(picked.tolist())
+                     if c in varying]
+            if where:
+                cols, src = (np.asarray(v) for v in zip(*where, strict=True))
+                theta = base.at[:, :, cols].set(
+                    jnp.swapaxes(rows, 0, 1)[:, :, src].astype(dtype))
+    return states, deviation, theta
 
 
 def window_errors(predicted: jax.Array, target: jax.Array, weights: jax.Array) -> jax.Array:
@@ -136,14 +161,10 @@ def _global_norm(tree) -> jax.Array:
     return jnp.sqrt(sum(jnp.sum(jnp.square(leaf)) for leaf in leaves))
 
 
-def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarray, dt: float,
-                    n_steps: int, weights: np.ndarray, n_reg: float, unroll: int = 1):
-    """The jitted step ``(params, static, opt_state, batch, key) -> (params, opt_state, metrics)``.
-
-    ``params``/``static`` are the two halves of ``eqx.partition(predictor,
-    trainable_filter(predictor))``. The loss is the weighted MSE over the first
-    ``n_steps + 1`` states plus ``n_reg · mean|deviation|`` (reference §2.3).
-    """
+def _update_fn(optimizer: optax.GradientTransformation, *, basis: np.ndarray, dt: float,
+               n_steps: int, weights: np.ndarray, n_reg: float, unroll: int):
+    """The un-jitted step ``(params, static, opt_state, batch, key) -> (params, opt_state,
+    metrics)`` that :func:`make_train_step` and :func:`make_train_epoch` compile."""
     basis = np.asarray(basis)
     weights = np.asarray(weights)
 
@@ -152,13 +173,12 @@ def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarra
         dtype = batch.states.dtype  # constants follow the data (float32 or float64)
         basis_, weights_ = jnp.asarray(basis, dtype), jnp.asarray(weights, dtype)
         pred, dev, _ = predict_batch(predictor, batch, basis_, dt, n_steps, key=key,
-                                     training=True, unroll=unroll)
+                                     training=True, unroll=unroll, with_theta=False)
         mse = jnp.mean(window_errors(pred, batch.states[:, : n_steps + 1], weights_))
         reg = n_reg * jnp.mean(jnp.abs(dev))
         return mse + reg, (mse, reg)
 
-    @eqx.filter_jit
-    def step(params, static, opt_state, batch, key):
+    def update(params, static, opt_state, batch, key):
         (loss, (mse, reg)), grads = eqx.filter_value_and_grad(loss_fn, has_aux=True)(
             params, static, batch, key)
         updates, opt_state = optimizer.update(grads, opt_state, params)
@@ -166,7 +186,49 @@ def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarra
         return params, opt_state, {"loss": loss, "mse": mse, "reg": reg,
                                    "grad_norm": _global_norm(grads)}
 
-    return step
+    return update
+
+
+def make_train_step(optimizer: optax.GradientTransformation, *, basis: np.ndarray, dt: float,
+                    n_steps: int, weights: np.ndarray, n_reg: float, unroll: int = 1):
+    """The jitted step ``(params, static, opt_state, batch, key) -> (params, opt_state, metrics)``.
+
+    ``params``/``static`` are the two halves of ``eqx.partition(predictor,
+    trainable_filter(predictor))``. The loss is the weighted MSE over the first
+    ``n_steps + 1`` states plus ``n_reg · mean|deviation|`` (the L1 penalty of HyperPM's
+    deviations, paper Sec. 3). :func:`make_train_epoch` runs many of these steps per call.
+    """
+    return eqx.filter_jit(_update_fn(optimizer, basis=basis, dt=dt, n_steps=n_steps,
+                                     weights=weights, n_reg=n_reg, unroll=unroll))
+
+
+def make_train_epoch(optimizer: optax.GradientTransformation, *, basis: np.ndarray, dt: float,
+                     n_steps: int, weights: np.ndarray, n_reg: float, unroll: int = 1):
+    """Jitted ``(params, static, opt_state, data, order, key) -> (params, opt_state, key,
+    metrics)``: ``S`` training steps in one call, under ``lax.scan``.
+
+    Step ``s`` trains on the windows ``data[order[s]]`` (``order [S, batch]``) with the key
+    ``split(key)[1]`` of the chain ``key, sub = split(key)`` — the same sequence of steps as
+    :func:`make_train_step` called ``S`` times. One call per epoch instead of one per step
+    removes the per-call dispatch (flattening the predictor's pytree, transfers), which
+    costs as much as the arithmetic of a small step on a CPU. ``metrics`` hold ``[S]``
+    arrays; the last key is returned to continue the chain.
+    """
+    update = _update_fn(optimizer, basis=basis, dt=dt, n_steps=n_steps, weights=weights,
+                        n_reg=n_reg, unroll=unroll)
+
+    @eqx.filter_jit
+    def epoch(params, static, opt_state, data: Batch, order: jax.Array, key: jax.Array):
+        def body(carry, idx):
+            params, opt_state, key = carry
+            key, sub = jax.random.split(key)
+            params, opt_state, metrics = update(params, static, opt_state, data.take(idx), sub)
+            return (params, opt_state, key), metrics
+
+        (params, opt_state, key), metrics = jax.lax.scan(body, (params, opt_state, key), order)
+        return params, opt_state, key, metrics
+
+    return epoch
 
 
 def make_eval_fn(*, basis: np.ndarray, dt: float, n_steps: int, weights: np.ndarray,
@@ -183,10 +245,8 @@ def make_eval_fn(*, basis: np.ndarray, dt: float, n_steps: int, weights: np.ndar
     def evaluate(predictor, batch):
         dtype = batch.states.dtype
         pred, _, theta_half = predict_batch(predictor, batch, jnp.asarray(basis, dtype), dt,
-                                            n_steps)
+                                            n_steps, columns=columns)
         errors = window_errors(pred, batch.states[:, : n_steps + 1], jnp.asarray(weights, dtype))
-        if columns is not None:
-            theta_half = theta_half[..., jnp.asarray(columns)]
         return errors, pred, theta_half
 
     return evaluate

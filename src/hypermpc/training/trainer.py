@@ -1,8 +1,9 @@
 """The training loop: mini-batches, validation-based model selection, checkpoints, resume.
 
-The numerical step is :func:`hypermpc.training.core.make_train_step`; this module adds the
-epoch loop and the effects (progress bar, files). The long-horizon validation error (the
-paper's metric, no regulariser, no noise) selects the best epoch.
+The numerical steps are :func:`hypermpc.training.core.make_train_epoch` (one jitted call
+per epoch); this module adds the epoch loop and the effects (progress bar, files). The
+long-horizon validation error (the paper's metric, no regulariser, no noise) selects the
+best epoch.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from hypermpc.training.core import (
     Batch,
     make_eval_fn,
     make_optimizer,
-    make_train_step,
+    make_train_epoch,
     parameter_basis,
     partition,
 )
@@ -162,8 +163,8 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
         steps = min(steps, config.steps_per_epoch)
     optimizer = make_optimizer(config.lr, config.weight_decay, config.clip, config.clip_mode,
                                config.lr_schedule, total_steps=steps * config.epochs)
-    step = make_train_step(optimizer, basis=basis, dt=dt, n_steps=n_steps, weights=weights,
-                           n_reg=spec.n_reg)
+    train_epoch = make_train_epoch(optimizer, basis=basis, dt=dt, n_steps=n_steps,
+                                   weights=weights, n_reg=spec.n_reg)
     eval_fn = make_eval_fn(basis=parameter_basis(predictor.n_control_points,
                                                  val.states.shape[1] - 1),
                            dt=dt, n_steps=val.states.shape[1] - 1, weights=weights)
@@ -213,21 +214,17 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
     try:
         for epoch in range(start_epoch, config.epochs):
             order = rng.permutation(n_train)[: steps * batch_size].reshape(steps, batch_size)
-            losses = []
-            for b in range(steps):
-                key, sub = jax.random.split(key)
-                params, opt_state, metrics = step(params, static, opt_state,
-                                                  train_data.take(jnp.asarray(order[b])), sub)
-                loss = float(metrics["loss"])
-                losses.append(loss)
-                if not math.isfinite(loss):
-                    status, reason = "diverged", (f"loss {loss} at epoch {epoch}, step {b}")
-                    break
-                if bar is not None:
-                    bar.update(1)
-                    if b % 10 == 0:
-                        bar.set_postfix(epoch=epoch, loss=f"{loss:.4g}",
-                                        best_val=f"{best_val:.4g}", refresh=False)
+            params, opt_state, key, metrics = train_epoch(params, static, opt_state, train_data,
+                                                          jnp.asarray(order), key)
+            losses = np.asarray(metrics["loss"], dtype=np.float64)
+            bad = np.flatnonzero(~np.isfinite(losses))
+            if bad.size:
+                status, reason = "diverged", (f"loss {losses[bad[0]]} at epoch {epoch}, "
+                                              f"step {bad[0]}")
+            if bar is not None:
+                bar.update(steps)
+                bar.set_postfix(epoch=epoch, loss=f"{losses[-1]:.4g}",
+                                best_val=f"{best_val:.4g}", refresh=False)
             if status != "completed":
                 break
             current = eqx.combine(params, static)
