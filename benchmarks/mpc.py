@@ -1,6 +1,6 @@
 """Pendulum MPC step time: real-time iteration with stage-wise vs constant θ, and IPOPT.
 
-The paper's pendulum MPC (reference §3.6, with the paper's cost): x = [q, dq, τ],
+The paper's pendulum MPC (appendix B.4; R = 1e-8 as in the authors' code): x = [q, dq, τ],
 u = dτ/dt, ℓ = (x − x_ref)ᵀQ(x − x_ref) + uᵀRu with Q = diag(1, 0.1, 0.001), R = 1e-8,
 ℓ_N = 10·(x − x_ref)ᵀQ(x − x_ref), |τ| ≤ 1, x_ref = [π, 0, 0], dt = 0.01 s. Closed loop on
 the nominal model itself: the plan's first control is simulated with the OCP's RK4 step to

@@ -1,9 +1,31 @@
-"""Shared test settings: float64 JAX for tight tolerances, one closeness helper."""
+"""Shared test settings and fixtures.
 
-import jax
-import numpy as np
-import pytest
-from hypothesis import settings
+Tiers: ``tests/unit`` (the default ``python -m pytest``: pure functions, seconds each),
+``tests/integration`` (commands and training runs on tiny data) and ``tests/e2e`` (whole
+experiments, killed processes, Ray); ``python -m pytest tests`` runs all three, as CI does.
+Float64 JAX for tight tolerances; one closeness helper; one tiny pendulum dataset and one
+tiny pendulum experiment for the whole session; JAX's persistent compilation cache, shared
+with the processes the tests start, so a program compiled once is not compiled again; and
+XLA's backend optimisation off: the tests' programs run a few steps each, so compiling them
+costs more than running them (a third of the end-to-end tier's time).
+"""
+
+import os
+import tempfile
+from pathlib import Path
+
+# before JAX is imported, here and in every process a test starts (they inherit it)
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
+                      str(Path(tempfile.gettempdir()) / "hypermpc-tests-jax-cache"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_backend_optimization_level=0").strip()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 # Property tests draw the same examples on every run: CI results do not depend on luck.
@@ -71,3 +93,32 @@ def write_constant_run(run_dir, model, theta, system="pendulum"):
     RunHistory("completed", 1, best_epoch=0, best_val_error=0.0,
                history=[{"epoch": 0, "train_loss": 0.0, "val_error": 0.0}]).write(run_dir)
     return run_dir
+
+
+@pytest.fixture(scope="session")
+def pendulum_data(tmp_path_factory):
+    """12 pendulum episodes (seed 1), generated once for the session; read-only."""
+    from click.testing import CliRunner
+
+    from hypermpc.cli import main
+
+    out = tmp_path_factory.mktemp("shared") / "pendulum_data"
+    result = CliRunner().invoke(main, ["generate", "pendulum", "--out", str(out), "--episodes",
+                                       "12", "--seed", "1"])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+@pytest.fixture(scope="session")
+def pendulum_tiny(tmp_path_factory, pendulum_data):
+    """``hypermpc reproduce pendulum --preset tiny`` on :func:`pendulum_data`, run once for
+    the session (its folder; read-only)."""
+    from click.testing import CliRunner
+
+    from hypermpc.cli import main
+
+    out = tmp_path_factory.mktemp("shared") / "pendulum_tiny"
+    result = CliRunner().invoke(main, ["reproduce", "pendulum", "--preset", "tiny", "--out",
+                                       str(out), "--data", str(pendulum_data)])
+    assert result.exit_code == 0, result.output
+    return out

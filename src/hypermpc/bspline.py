@@ -2,7 +2,7 @@
 
 HyperPM represents both the planned controls and the predicted parameter trajectory by the
 control points of a clamped (open) uniform B-spline on the normalised horizon τ ∈ [0, 1]
-(reference §1.4: degree 4, knots with multiplicity d+1 at both ends, so the curve starts on
+(degree 4 as in the authors' code, knots with multiplicity d+1 at both ends, so the curve starts on
 the first and ends on the last control point). Because the bases are functions of
 continuous time, a sequence of any length and sample time can be fitted, and parameter
 control points can be evaluated at any set of times, e.g. the MPC's node times.

@@ -1,11 +1,11 @@
 """Fixed-step RK4 integration of time-varying dynamics: batched, differentiable rollouts.
 
-Parameter timing (SPEC §5): a rollout of ``K`` steps of length ``dt`` takes parameters
+Parameter timing: a rollout of ``K`` steps of length ``dt`` takes parameters
 sampled at the half steps ``t = j·dt/2``, ``j = 0 … 2K`` (``theta_half [2K + 1, P]``);
 RK4 step ``k`` uses ``theta_half[2k]`` (start, for k1), ``theta_half[2k + 1]`` (midpoint,
 for k2 and k3) and ``theta_half[2k + 2]`` (end, for k4). The control is held constant over
-a step (zero-order hold). This is the clean indexing the reference (§2.2) allows instead of
-its one-step-ahead ``θ_{2g}`` offset.
+a step (zero-order hold). The authors' code starts step ``g`` at ``θ_{2g}``, one step ahead
+of the step's own start; this clean half-step indexing has no such offset.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The ``hypermpc`` command line (SPEC §7): every choice comes from the system registry.
+"""The ``hypermpc`` command line: every choice comes from the system registry.
 
 ``SYSTEM`` is a registered system (``hypermpc systems`` lists them) or a reference
 ``path/to/file.py:NAME`` / ``package.module:NAME`` to a user's system or dynamics model.
@@ -99,10 +99,14 @@ def generate(ctx, system: str, out_dir: str, episodes: int | None, seed: int,
 @click.option("--resume", is_flag=True, help="Continue the run in --out (same settings; more "
               "--epochs allowed).")
 @click.option("--overwrite", is_flag=True, help="Replace a run already in --out.")
+@click.option("--split", "split_file", type=click.Path(exists=True, dir_okay=False),
+              default=None, help='The episodes of each split as JSON {"train": [ids], "val": '
+              '[ids], "test": [ids]} (default: 70/20/10 %% by episode, seed 42, or the '
+              "system's fixed split).")
 @click.pass_context
 @_user_errors
 def train(ctx, system, data_dir, run_dir, epochs, seed, init_run, resume, overwrite,
-          predictor, preset):
+          split_file, predictor, preset):
     """Train one predictor on a dataset; keeps the epoch with the best validation error."""
     from hypermpc.experiment.pipeline import train_run
 
@@ -111,7 +115,8 @@ def train(ctx, system, data_dir, run_dir, epochs, seed, init_run, resume, overwr
     out = _writable_folder(run_dir)
     outcome = train_run(ctx.meta["system"], predictor, data_dir, out, preset_name=preset,
                         epochs=epochs, seed=seed, init_run=init_run, resume=resume,
-                        overwrite=overwrite, progress=_progress_factory(predictor))
+                        overwrite=overwrite, progress=_progress_factory(predictor),
+                        split_file=split_file)
     click.echo(f"{predictor}: best validation error {outcome.best_val_error:.5g} at epoch "
                f"{outcome.best_epoch}; {outcome.result.description}; checkpoint in {out}")
     if outcome.status != "completed":
@@ -123,35 +128,44 @@ def train(ctx, system, data_dir, run_dir, epochs, seed, init_run, resume, overwr
               help="The data the runs were trained on.")
 @click.argument("run_dirs", nargs=-1, required=True, type=click.Path(exists=True,
                                                                      file_okay=False))
-@click.option("--split", default="test", show_default=True,
-              type=click.Choice(["train", "val", "test", "all"]),
+@click.option("--split", default="test", show_default=True, metavar="test|val|train|all|FILE",
               help="Which split to evaluate; all: every episode of --data, for held-out "
-              "data (e.g. generated with another seed).")
+              "data (e.g. generated with another seed); FILE: the test episodes of a split "
+              'file {"train": [...], "val": [...], "test": [ids]}.')
+@click.option("--reference", default=None, metavar="NAME",
+              help="The run improvements are measured against [default: the system's "
+              "reference predictor if given, else the first constant model].")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None,
               help="Also write the prediction section as JSON to this file.")
 @click.option("--allow-other-data", is_flag=True,
               help="Evaluate even when --data is not the data the runs were trained on.")
 @_user_errors
-def evaluate(data_dir, run_dirs, split, json_out, allow_other_data):
+def evaluate(data_dir, run_dirs, split, reference, json_out, allow_other_data):
     """Long-horizon prediction error of trained RUN_DIRS (markdown table)."""
     import warnings
 
     from hypermpc._io import atomic_write_json
     from hypermpc.evaluation.report import prediction_section, prediction_table
-    from hypermpc.experiment import system_of
     from hypermpc.experiment.pipeline import evaluate_runs
 
+    split_file = None
+    if split not in ("train", "val", "test", "all"):
+        if not Path(split).is_file():
+            raise click.BadParameter(f"{split!r} is neither test, val, train, all nor a split "
+                                     "file", param_hint="--split")
+        split_file, split = split, "test"
     if json_out:
         _writable_folder(Path(json_out).resolve().parent, "--json")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         results = evaluate_runs(data_dir, list(run_dirs), split=split,
-                                allow_other_data=allow_other_data)
+                                allow_other_data=allow_other_data, split_file=split_file,
+                                reference=reference)
     for w in caught:
         _echo(f"warning: {w.message}")
     metrics = {n: r["metrics"] for n, r in results.items()}
-    system = system_of(next(iter(results.values()))["config"])
-    click.echo(prediction_table(metrics, reference=system.reference))
+    references = [n for n, r in results.items() if r["is_reference"]]
+    click.echo(prediction_table(metrics, reference=references[0] if references else "—"))
     if json_out:
         atomic_write_json(json_out, prediction_section(metrics))
 

@@ -3,6 +3,7 @@ per-system options (:class:`SystemCommand`), output-folder checks."""
 
 from __future__ import annotations
 
+import errno
 import functools
 import sys
 import tempfile
@@ -40,6 +41,17 @@ def _user_errors(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        _CREATED.clear()
+        try:
+            return fn(*args, **kwargs)
+        except BaseException:
+            _remove_created_if_empty()
+            raise
+        finally:
+            _CREATED.clear()
+
+    @functools.wraps(fn)
+    def reported(*args, **kwargs):
         from hypermpc._io import LockedError
         from hypermpc._refs import ObjectReferenceError
         from hypermpc.data import DataError, DataWarning
@@ -50,7 +62,7 @@ def _user_errors(fn):
         from hypermpc.training.trainer import TrainingDiverged
 
         try:
-            return fn(*args, **kwargs)
+            return wrapper(*args, **kwargs)
         except TrainingDiverged as exc:
             _fail(str(exc), EXIT_DIVERGED)
         except (DataError, DataWarning, CheckpointError, LockedError, ChoiceError, ModelError,
@@ -59,10 +71,32 @@ def _user_errors(fn):
         except MemoryError:
             _fail("out of memory; ask for less (fewer --episodes, a smaller preset)")
         except OSError as exc:
-            where = exc.filename or ""
-            _fail(f"{where}: {exc.strerror or exc}; check the path and its permissions")
+            where = f"{exc.filename}: " if exc.filename else ""
+            advice = ("free some space or choose another --out" if exc.errno == errno.ENOSPC
+                      else "check the path and its permissions")
+            _fail(f"{where}{exc.strerror or exc}; {advice}")
 
-    return wrapper
+    return reported
+
+
+_CREATED: list[Path] = []
+"""Folders the running command created (:func:`_writable_folder`)."""
+
+
+def _remove_created_if_empty() -> None:
+    """A command that fails leaves no folder it created and wrote nothing into (a lock file
+    alone does not count)."""
+    from hypermpc._io import LOCK_FILE
+
+    for folder in reversed(_CREATED):
+        try:
+            entries = list(folder.iterdir())
+            if all(e.name == LOCK_FILE and e.is_file() for e in entries):
+                for e in entries:
+                    e.unlink()
+                folder.rmdir()
+        except OSError:
+            pass
 
 
 def _writable_folder(path: str | Path, option: str = "--out") -> Path:
@@ -70,8 +104,10 @@ def _writable_folder(path: str | Path, option: str = "--out") -> Path:
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise click.UsageError(f"{option} {path}: is a file, not a folder")
+    new = [p for p in (path, *path.parents) if not p.exists()]
     try:
         path.mkdir(parents=True, exist_ok=True)
+        _CREATED.extend(reversed(new))  # outermost first; removed innermost first
         with tempfile.NamedTemporaryFile(dir=path, prefix=".hypermpc-write-test-"):
             pass
     except OSError as exc:
@@ -94,10 +130,25 @@ def _click_option(option) -> click.Option:
 
 
 def _apply_options(options, settings, values: dict):
+    """``settings`` with the options given: every field at once (a settings class checks
+    their combination, not each option against the defaults of the others), then the
+    options that apply a change of their own."""
+    import dataclasses
+
+    fields, later = {}, []
     for option in options:
         value = values.pop(option.dest, None)
-        if value is not None:
-            settings = option.applied(settings, value)
+        if value is None:
+            continue
+        if option.field is not None:
+            fields[option.field] = value
+        else:
+            later.append((option, value))
+    if fields:
+        settings = ({**settings, **fields} if isinstance(settings, dict)
+                    else dataclasses.replace(settings, **fields))
+    for option, value in later:
+        settings = option.applied(settings, value)
     return settings
 
 
@@ -124,7 +175,9 @@ class SystemCommand(click.Command):
         return None
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        from hypermpc._refs import ObjectReferenceError
         from hypermpc.experiment import ChoiceError, get_system
+        from hypermpc.models import ModelError
 
         token = self._system_token(args)
         system = None
@@ -134,6 +187,8 @@ class SystemCommand(click.Command):
             except ChoiceError as exc:
                 if not any(a in ("-h", "--help") for a in args):
                     raise click.UsageError(str(exc), ctx) from None
+            except (ModelError, ObjectReferenceError) as exc:  # a user's file, found but broken
+                _fail(str(exc))
         ctx.meta["system"] = system
         ctx.meta["system_params"] = self.system_params(system)
         return super().parse_args(ctx, args)
@@ -172,6 +227,8 @@ def main(strict: bool) -> None:
 
     from hypermpc.data import DataWarning
 
+    # for this command only: an in-process caller (a test, a notebook) keeps its own filters
+    click.get_current_context().with_resource(warnings.catch_warnings())
     warnings.showwarning = _show_warning
     if strict:
         warnings.simplefilter("error", DataWarning)

@@ -120,7 +120,8 @@ def reproduce(ctx, system, out_dir, data_path, seed, reuse_runs, overwrite, work
     seed_list = _int_list(seeds, "--seeds") if seeds is not None else None
     out = _writable_folder(out_dir)
     payload = run(ctx.meta["system"], preset, out, data_path=data_path, seed=seed,
-                  seeds=seed_list, executor=_make_executor(executor, workers, address),
+                  seeds=seed_list, workers=workers,
+                  executor=_make_executor(executor, workers, address),
                   reuse_runs=reuse_runs, overwrite=overwrite, log=_echo)
     if seed_list is None:
         for name, row in payload["prediction"].items():

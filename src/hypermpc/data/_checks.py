@@ -20,6 +20,15 @@ it just fits the outlier.
 """
 
 
+MAGNITUDE_LIMIT = 1e9
+"""A channel whose typical magnitude exceeds this is implausible in any unit a log would use.
+
+No state, control or extra of a robot in SI units comes near it (a position on Earth in
+metres is below 1e8); a whole column this large is a unit or scaling error, which the
+relative check (:data:`SPIKE_RATIO`, against the column's own scale) cannot see.
+"""
+
+
 class Locator:
     """Formats 'file ..., row ...' locations for error messages."""
 
@@ -124,7 +133,8 @@ def episode_ids(df: pd.DataFrame, col: str, loc: Locator) -> np.ndarray:
 
 def check_scale(values: np.ndarray, columns: Sequence[str], loc: Callable[[int, str], str],
                 strict: bool) -> None:
-    """Warn (raise if ``strict``) where a column holds a value over ``SPIKE_RATIO`` × its scale.
+    """Warn (raise if ``strict``) where a column holds a value over ``SPIKE_RATIO`` × its scale,
+    or where the column's scale itself is over :data:`MAGNITUDE_LIMIT`.
 
     The scale of a column is the 99th percentile of ``|value|`` over the file (the ``lower``
     order statistic, so one spike cannot raise it, however short the file; a bad value in more
@@ -140,6 +150,18 @@ def check_scale(values: np.ndarray, columns: Sequence[str], loc: Callable[[int, 
     magnitude = np.abs(values)
     scales = np.quantile(magnitude, 0.99, axis=0, method="lower")
     for c, column in enumerate(columns):
+        if scales[c] > MAGNITUDE_LIMIT:
+            r = int(np.argmax(magnitude[:, c] >= scales[c]))
+            message = (
+                f"{loc(r, column)}: the column's typical magnitude {scales[c]:.3g} (the 99th "
+                f"percentile of |value| in this file) is beyond {MAGNITUDE_LIMIT:g}, which no "
+                "physical quantity of a log reaches: the column is in the wrong unit or "
+                "scaled; fix the log or the schema's column")
+            if strict:
+                raise DataError(message + ".")
+            warnings.warn(message + ", or pass strict=True to load_dataset to reject such "
+                          "files.", DataWarning, stacklevel=4)
+            continue
         scale, basis = scales[c], "the 99th percentile of |value| in this file"
         if scale == 0:
             nonzero = magnitude[:, c][magnitude[:, c] > 0]

@@ -51,6 +51,11 @@ def resolve_files(schema: DatasetSchema, schema_file: Path) -> list[Path]:
         else:
             matches = [Path(full)] if os.path.isfile(full) else []
         matches = [m for m in matches if m.resolve() != schema_file.resolve()]
+        if not matches and schema.files and not has_magic(pat) and os.path.islink(full):
+            raise DataError(
+                f"schema file '{schema_file}': file {pat!r} in 'files' is a broken symbolic "
+                f"link (to {os.readlink(full)!r}, which does not exist); point the link at "
+                "the data file or list the file itself")
         if not matches and schema.files:
             what = "pattern" if has_magic(pat) else "file"
             raise DataError(

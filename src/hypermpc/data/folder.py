@@ -65,6 +65,10 @@ def generated_dataset(folder: str | Path, generate: Callable[..., Path], n_episo
             return folder, False
         if (folder / SCHEMA_FILE_NAMES[0]).exists() and not overwrite:
             made = read_json(stored, DataError) if stored.exists() else "by hand"
+            if made == record:
+                raise DataError(f"{folder} already holds this dataset (generated with the same "
+                                f"settings, {record}); use it as it is, pass --overwrite to "
+                                "generate it again, or choose another --out")
             raise DataError(f"{folder} holds a dataset generated with {made}, not {record}; "
                             "pass --overwrite to generate it again or choose another --out")
         prepare_dataset_folder(folder, overwrite=True)

@@ -1,6 +1,6 @@
 """Load and save datasets of logged episodes (CSV or Parquet plus a schema file).
 
-Two layouts are supported (SPEC §8):
+Two layouts are supported (the README's "Your own data"):
 
 * one file per episode (``episode_column`` absent): the episode id is the file's path
   relative to the schema's folder, without its extension (``episode_3.csv`` -> ``"episode_3"``);

@@ -196,10 +196,16 @@ class DatasetSchema:
         valid_unit_keys = set(seen) | ({self.time_column} if self.time_column else set())
         unknown = sorted(set(self.units) - valid_unit_keys)
         if unknown:
+            columns = {c: (kind, name) for kind in ("states", "controls", "extras")
+                       for name, c in getattr(self, kind).items()}
+            hints = [f"{u!r} is the column of the {_KIND_LABEL[columns[u][0]]} named "
+                     f"{columns[u][1]!r} here: the keys of 'states', 'controls' and 'extras' "
+                     f"are the model's names (is {columns[u][1]!r} meant to be {u!r}?)"
+                     for u in unknown if u in columns]
             raise DataError(
-                f"schema field 'units' names unknown channels {unknown}; valid names are "
-                f"{sorted(valid_unit_keys)}"
-            )
+                f"schema field 'units' names unknown channels {unknown}; its keys are the "
+                f"channel names {sorted(valid_unit_keys)}" + ("; " + "; ".join(hints)
+                                                              if hints else ""))
 
     # --- names -------------------------------------------------------------------------
     @property

@@ -1,6 +1,7 @@
 """Episode splits and training/evaluation windows (history + horizon).
 
-A window with "current" sample index ``i`` of an episode holds (reference §1.1, §3.3):
+A window with "current" sample index ``i`` of an episode holds (as in the authors' code; the
+history ends one sample before the present, as in the paper's Algorithm 1):
 
 * history: rows ``[i - history, i)`` — sample ``i`` itself is **not** included;
 * horizon: rows ``[i, i + horizon)`` of states and controls; ``states[:, 0]`` is the
@@ -22,7 +23,16 @@ import numpy as np
 from hypermpc.data.loading import Dataset, Episode
 from hypermpc.data.schema import DataError
 
-__all__ = ["split_episodes", "Windows", "make_windows"]
+__all__ = ["split_counts", "split_episodes", "Windows", "make_windows"]
+
+
+def split_counts(n: int, fractions: Sequence[float] = (0.7, 0.2, 0.1)
+                 ) -> tuple[int, int, int]:
+    """Episodes per split for ``n`` episodes: ``floor(f0·n)``, ``floor(f1·n)``, the rest."""
+    # round() guards against 0.7 * 360 == 251.99999999999997
+    n_train = math.floor(round(float(fractions[0]) * n, 9))
+    n_val = math.floor(round(float(fractions[1]) * n, 9))
+    return n_train, n_val, n - n_train - n_val
 
 
 def split_episodes(ids: Sequence[str], fractions: Sequence[float] = (0.7, 0.2, 0.1),
@@ -57,10 +67,8 @@ def split_episodes(ids: Sequence[str], fractions: Sequence[float] = (0.7, 0.2, 0
         dup = next(i for i in ids if ids.count(i) > 1)
         raise DataError(f"split_episodes: episode id {dup!r} appears more than once")
     n = len(ids)
-    # round() guards against 0.7 * 360 == 251.99999999999997
-    n_train = math.floor(round(fr[0] * n, 9))
-    n_val = math.floor(round(fr[1] * n, 9))
-    counts = (n_train, n_val, n - n_train - n_val)
+    counts = split_counts(n, fr)
+    n_train, n_val = counts[0], counts[1]
     if n >= 3:
         names = ("train", "validation", "test")
         for name, f, c in zip(names, fr, counts, strict=True):

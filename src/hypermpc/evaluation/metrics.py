@@ -1,4 +1,5 @@
-"""The paper's long-horizon prediction error (SPEC §5, reference §6.1)."""
+"""The paper's long-horizon prediction error (the "Error" of Tables 1–3), as the authors' code
+computes it: the per-window weighted MSE over the horizon steps and the states."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Markdown report and ``results.json`` (SPEC §7) for a reproduced experiment."""
+"""Markdown report and ``results.json`` (schema in the README) for a reproduced experiment."""
 
 from __future__ import annotations
 
@@ -45,14 +45,15 @@ def prediction_table(metrics: Mapping[str, PredictionMetrics | Mapping],
     """
     metrics = {n: _as_metrics(m) for n, m in metrics.items()}
     rmse_names = list(next(iter(metrics.values())).rmse) if metrics else []
-    head = ["model", "error (ours)", "± std", f"improvement vs {reference} [%]", "median",
-            "p90"]
+    head = ["model", "windows", "error (ours)", "± std", f"improvement vs {reference} [%]",
+            "median", "p90"]
     head += [f"RMSE {n}" for n in rmse_names]
     if paper is not None:
         head += ["error (paper)", "improvement (paper) [%]"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, m in metrics.items():
-        row = [f"`{name}`", _fmt(m.error_mean, ".4g"), _fmt(m.error_std, ".3g"),
+        row = [f"`{name}`", str(m.n_windows), _fmt(m.error_mean, ".4g"),
+               _fmt(m.error_std, ".3g"),
                _fmt(m.improvement_pct, ".2f"), _fmt(m.error_median, ".3g"),
                _fmt(m.error_p90, ".3g")]
         row += [_fmt(m.rmse[n], ".3g") for n in rmse_names]

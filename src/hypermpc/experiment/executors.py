@@ -14,6 +14,8 @@ from __future__ import annotations
 import concurrent.futures
 import multiprocessing
 import os
+import signal
+import threading
 import time
 import warnings
 from collections.abc import Callable
@@ -62,12 +64,37 @@ def run_timed(fn: Callable[..., Any], args: tuple, cwd: str | None = None) -> tu
     return fn(*args), time.perf_counter() - t0
 
 
-def _pin_worker(counter, cores: tuple[int, ...]) -> None:
-    """Pool initializer: the ``i``-th worker started runs on core ``cores[i % len]``."""
-    with counter.get_lock():
-        index = counter.value
-        counter.value += 1
-    os.sched_setaffinity(0, {cores[index % len(cores)]})
+def _end_with(parent: int) -> None:
+    """Make this worker die with the driver ``parent``, however the driver ends (``kill -9``
+    included): the kernel's parent-death signal where there is one (Linux), and a watchdog
+    thread that exits once the worker has been reparented."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # the driver died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="hypermpc-driver-watchdog", daemon=True).start()
+
+
+def _init_worker(parent: int, counter, cores: tuple[int, ...]) -> None:
+    """Pool initializer: end with the driver; the ``i``-th worker started runs on core
+    ``cores[i % len]`` (no pinning without cores)."""
+    _end_with(parent)
+    if cores:
+        with counter.get_lock():
+            index = counter.value
+            counter.value += 1
+        os.sched_setaffinity(0, {cores[index % len(cores)]})
 
 
 def _cores() -> tuple[int, ...]:
@@ -78,9 +105,10 @@ class ProcessExecutor:
     """Worker processes on this machine (``spawn``: JAX's threads do not survive ``fork``).
 
     The processes start on the first job and stay until :meth:`close`, so every phase of an
-    experiment shares them. With ``pin`` (the default) and no more workers than cores, each
-    worker runs on a core of its own: two trainings that share both cores interfere, and
-    each runs markedly slower than on a core of its own
+    experiment shares them; they end with the driver however it ends (a killed driver
+    leaves no worker training into its output folder). With ``pin`` (the default) and no
+    more workers than cores, each worker runs on a core of its own: two trainings that share
+    both cores interfere and each runs markedly slower than on a core of its own
     (``benchmarks/train_concurrency.py``).
     """
 
@@ -103,18 +131,39 @@ class ProcessExecutor:
         del name, resources  # one job per process
         if self._pool is None:
             context = multiprocessing.get_context("spawn")
-            pinning = {}
-            if self._cores:
-                pinning = dict(initializer=_pin_worker,
-                               initargs=(context.Value("i", 0), self._cores))
             self._pool = concurrent.futures.ProcessPoolExecutor(
-                self._workers, mp_context=context, **pinning)
+                self._workers, mp_context=context, initializer=_init_worker,
+                initargs=(os.getpid(), context.Value("i", 0), self._cores))
         return self._pool.submit(run_timed, fn, args)
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
+
+
+def _check_address(address: str) -> None:
+    """A Ray address must be ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``, and something
+    must listen there (checked before Ray's own connection attempt, whose errors are about
+    other things, e.g. authentication tokens)."""
+    import socket
+
+    if address == "auto":
+        return
+    body = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = body.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ExecutorUnavailable(f"--address {address}: not HOST:PORT (e.g. 10.0.0.1:6379), "
+                                  "ray://HOST:10001 or auto")
+    try:
+        with socket.create_connection((host, int(port)), timeout=3):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ExecutorUnavailable(
+            f"--address {address}: nothing answers there ({reason}); start a cluster with "
+            f"`ray start --head --port {port}` on {host}, or leave --address out for a local "
+            "instance") from None
 
 
 class RayExecutor:
@@ -151,6 +200,7 @@ class RayExecutor:
         self._remote = None
         self._started = False
         if address is not None:
+            _check_address(address)
             self._connect()  # a wrong address fails now, not after the data are generated
 
     def _connect(self) -> None:

@@ -17,11 +17,17 @@ import numpy as np
 
 from hypermpc._env import environment
 from hypermpc._io import LOCK_FILE, FolderLock
-from hypermpc.data import DataError, Dataset, Windows, load_dataset, make_windows, split_episodes
+from hypermpc.data import DataError, make_windows
 from hypermpc.data.fingerprint import episodes_digest, fingerprint
 from hypermpc.evaluation.metrics import prediction_metrics
 from hypermpc.experiment.registry import system_of
-from hypermpc.experiment.system import Preset, System, with_override
+from hypermpc.experiment.splits import (
+    load_dataset_of,
+    load_system_data,
+    read_split_file,
+    split_windows,
+)
+from hypermpc.experiment.system import System, with_override
 from hypermpc.predictors import HistoryNormaliser, build_predictor
 from hypermpc.predictors.specs import float_dtype
 from hypermpc.training.checkpoint import (
@@ -52,40 +58,6 @@ class RunExists(CheckpointError):
 
 class OtherDataWarning(UserWarning):
     """Runs evaluated on other data than they were trained on (``allow_other_data``)."""
-
-
-def load_system_data(system: System, data_path: str | Path, preset: Preset,
-                     min_length: int | None = None) -> tuple[Dataset, dict[str, list[str]]]:
-    """Load a dataset for ``system`` and split it by episode.
-
-    The system's fixed split is used when it has one; otherwise 70/20/10 by episode with
-    the preset's ``split_seed``.
-
-    Raises:
-        DataError: if the data cannot be loaded or lack episodes of the fixed split.
-    """
-    min_length = preset.history + preset.horizon if min_length is None else min_length
-    dataset = _load_dataset(system, data_path, min_length)
-    fixed = system.data.fixed_split
-    if fixed is not None:
-        missing = sorted({i for ids in fixed.values() for i in ids} - set(dataset.ids))
-        if missing:
-            raise DataError(f"{data_path}: the fixed {system.name} split needs episodes "
-                            f"{missing}, which are not in the data")
-        return dataset, {k: list(v) for k, v in fixed.items()}
-    train, val, test = split_episodes(dataset.ids, seed=preset.split_seed)
-    return dataset, {"train": train, "val": val, "test": test}
-
-
-def _load_dataset(system: System, data_path: str | Path, min_length: int) -> Dataset:
-    if system.data.load is not None:
-        return system.data.load(data_path, min_length)
-    return load_dataset(data_path, system.model, min_length=min_length)
-
-
-def split_windows(dataset: Dataset, ids, preset: Preset, split: str) -> Windows:
-    return make_windows(dataset.subset(list(ids)), preset.history, preset.horizon,
-                        preset.stride(split))
 
 
 @dataclass(frozen=True)
@@ -172,12 +144,14 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
               run_dir: str | Path, *, preset_name: str = "quick", epochs: int | None = None,
               seed: int = 0, init_run: str | Path | None = None, resume: bool = False,
               overwrite: bool = False, reuse: bool = False, progress=None, on_epoch=None,
-              override: dict | None = None) -> TrainOutcome:
+              override: dict | None = None, split_file: str | Path | None = None
+              ) -> TrainOutcome:
     """Train one predictor on a dataset into ``run_dir`` (holding its lock meanwhile).
 
     Args:
         system: the system.
-        predictor_name: a name of the preset (SPEC §4 or a variant the system declares).
+        predictor_name: a name of the preset (one of the paper's predictors or a variant the
+            system declares).
         data_path: dataset folder, schema file or the system's log file.
         run_dir: output run directory.
         preset_name: the system's preset.
@@ -193,6 +167,8 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
             differ from the preset's (a sweep's value; see
             :func:`hypermpc.experiment.system.with_override`); recorded in the run's
             configuration.
+        split_file: the episodes of each split as a JSON file (:func:`read_split_file`)
+            instead of the system's split.
 
     Raises:
         DataError: the data cannot be loaded.
@@ -206,7 +182,7 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
     train_config = preset.train_config(predictor_name, epochs=epochs, seed=seed)
     for name, value in (override or {}).items():
         spec, train_config = with_override(spec, train_config, name, value)
-    dataset, split = load_system_data(system, data_path, preset)
+    dataset, split = load_system_data(system, data_path, preset, split_file=split_file)
     train = split_windows(dataset, split["train"], preset, "train")
     val = split_windows(dataset, split["val"], preset, "val")
     model = system.model
@@ -256,20 +232,27 @@ def _row_names(configs: list[RunConfig], run_dirs: list[Path]) -> list[str]:
 
 
 def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
-                  allow_other_data: bool = False) -> dict[str, dict]:
+                  allow_other_data: bool = False, split_file: str | Path | None = None,
+                  reference: str | None = None) -> dict[str, dict]:
     """Long-horizon errors of trained runs on a split of the data they were trained on.
 
     Each run is evaluated on its own windows (its history, horizon and stride). A run whose
     split is not the same data (episode ids and contents) as it was trained with is an
     error unless ``allow_other_data`` (then a :class:`OtherDataWarning`). ``split="all"``
     evaluates every episode of held-out data (a :class:`OtherDataWarning` when it holds
-    the run's training episodes).
+    the run's training episodes); ``split_file`` evaluates exactly the test episodes a
+    split file lists (:func:`read_split_file`), warned about alike.
+
+    Args:
+        reference: the row (predictor name) improvements are measured against; default the
+            system's reference predictor when it is among the runs, else the first constant
+            predictor (``const_*``) among them; no improvements without one.
 
     Returns:
         ``row name -> {"metrics": PredictionMetrics, "errors", "predicted", "theta_half",
-        "windows", "predictor", "config", "run_dir"}`` in the order given; the row name is
-        the predictor's (with the folder when two runs share it); improvement is against
-        the system's reference predictor when it is among the runs on the same windows.
+        "windows", "predictor", "config", "run_dir", "is_reference"}`` in the order given;
+        the row name is the predictor's (with the folder when two runs share it);
+        improvement is against ``reference`` for the runs on the same windows.
 
     Raises:
         ValueError: no runs, or runs of different systems.
@@ -286,12 +269,27 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
         raise ValueError(f"evaluate: the runs belong to different systems {systems}; "
                          "evaluate the runs of one system at a time")
     system = system_of(configs[0])
+    if system.data.load is not None and Path(data_path).is_dir():
+        schema = next((Path(data_path) / n for n in ("schema.json", "schema.toml")
+                       if (Path(data_path) / n).is_file()), None)
+        held = "" if schema is None else " (a dataset folder with a schema)"
+        raise DataError(f"{run_dirs[0]} is a {system.name} run, whose data are "
+                        f"{system.data.help}; {data_path} is a folder{held}: evaluate on the "
+                        "data the run was trained on")
     min_length = min(c.history + c.horizon for c in configs)
-    dataset = _load_dataset(system, data_path, min_length)  # each run has its own split
+    dataset = load_dataset_of(system, data_path, min_length)  # each run has its own split
     results: dict[str, dict] = {}
+    chosen = None if split_file is None else read_split_file(split_file, dataset,
+                                                              need_training=False)["test"]
     for (predictor, config), run_dir, row in zip(loaded, run_dirs,
                                                  _row_names(configs, run_dirs), strict=True):
-        if split == "all":
+        if chosen is not None:
+            ids = list(chosen)
+            missing = []
+            if set(ids) & set(config.split.get("train", ())):
+                warnings.warn(f"{run_dir}: --split {split_file} lists episodes the run was "
+                              "trained on", OtherDataWarning, stacklevel=2)
+        elif split == "all":
             ids = list(dataset.ids)
             if _holds_training_episodes(dataset, config):
                 warnings.warn(f"{run_dir}: {data_path} holds the episodes the run was "
@@ -304,7 +302,8 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
         if missing:
             raise DataError(f"{run_dir}: the {split} episodes {missing[:5]} are not in "
                             f"{data_path}; evaluate on the data the run was trained on")
-        stored = None if split == "all" else config.data.get("splits", {}).get(split)
+        stored = None if split == "all" or chosen is not None else \
+            config.data.get("splits", {}).get(split)
         if stored is not None and stored != episodes_digest(dataset, ids):
             message = (f"{run_dir}: {data_path} is not the data the run was trained on (its "
                        f"{split} episodes have the same ids but other contents)")
@@ -320,7 +319,14 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
         results[row] = {"errors": errors, "predicted": predicted, "theta_half": theta_half,
                         "windows": windows, "predictor": predictor, "config": config,
                         "run_dir": str(run_dir)}
-    ref = next((r for r in results.values() if r["config"].name == system.reference), None)
+    names = [r["config"].name for r in results.values()]
+    if reference is not None and reference not in results and reference not in names:
+        raise ValueError(f"--reference {reference}: not among the runs {list(results)}")
+    if reference is None:
+        reference = system.reference if system.reference in names else next(
+            (n for n in names if n.startswith("const_")), None)
+    ref = next((r for k, r in results.items()
+                if reference is not None and reference in (k, r["config"].name)), None)
     for res in results.values():
         comparable = ref is not None and res["errors"].shape == ref["errors"].shape and \
             _same_windows(res["config"], ref["config"])
@@ -330,6 +336,7 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
                                      system.model.state_names, ref_error)
         # the reference's improvement is exactly 0 by definition, not -0.00 from rounding
         res["metrics"] = replace(metrics, improvement_pct=0.0) if is_ref else metrics
+        res["is_reference"] = is_ref
     return results
 
 

@@ -15,6 +15,7 @@ import importlib.metadata
 from hypermpc._refs import ObjectReferenceError, is_reference, load_object, normalise_reference
 from hypermpc.experiment.system import ChoiceError, System
 from hypermpc.models import MODELS, DynamicsModel, register_model
+from hypermpc.models.registry import check_model
 
 __all__ = ["ENTRY_POINT_GROUP", "register_system", "get_system", "system_names", "system_of"]
 
@@ -91,10 +92,12 @@ def _from_reference(reference: str) -> System:
     except ObjectReferenceError as exc:
         raise ChoiceError(str(exc)) from None
     if isinstance(obj, DynamicsModel):
+        check_model(obj, reference)
         register_model(obj, reference)
         system = default_system(obj, source=reference)
     elif isinstance(obj, System):
         if MODELS.get(obj.model.name) is not obj.model:  # a model of the user's, not built in
+            check_model(obj.model, reference)
             register_model(obj.model, reference)
         system = obj if obj.source == reference else replace(obj, source=reference)
     else:

@@ -39,7 +39,7 @@ def _header(system: System, payload: dict) -> list[str]:
         f"{s['strides']['val']} / {s['strides']['test']} (train / validation / test). Error "
         "= per-window weighted squared error averaged over the horizon (t = 0 included) and "
         f"the states ({', '.join(system.model.state_names)}), mean ± std over the "
-        f"{s['n_windows_test']} test windows (SPEC §5); improvement against "
+        f"{s['n_windows_test']} test windows (the paper's metric); improvement against "
         f"`{system.reference}`. Every model is its epoch with the best validation error.", ""]
 
 

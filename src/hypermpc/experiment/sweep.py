@@ -109,10 +109,12 @@ def sweep(system: System, predictor: str, field: str, values: list, out: str | P
                                f"({o.seconds:.0f} s, {o.result['status']})" if o.ok
                                else o.error)))
         trained = [v for v in values if outcomes[f"train:{_run_name(field, v)}"].ok]
-        evaluations = evaluate_runs(data, [runs / _run_name(field, v) for v in trained])
-        # rows in the order given (their names depend on how many runs share a predictor)
-        rows = dict(zip([_run_name(field, v) for v in trained], prediction_section(
-            {n: r["metrics"] for n, r in evaluations.items()}).values(), strict=True))
+        rows = {}
+        if trained:  # every run may have failed: the report then says why
+            evaluations = evaluate_runs(data, [runs / _run_name(field, v) for v in trained])
+            # rows in the order given (their names depend on how many runs share a predictor)
+            rows = dict(zip([_run_name(field, v) for v in trained], prediction_section(
+                {n: r["metrics"] for n, r in evaluations.items()}).values(), strict=True))
         payload = {
             "system": system.name, "preset": preset.name, "predictor": predictor,
             "field": field, "values": values, "seed": seed, "data": str(data),

@@ -188,7 +188,8 @@ class DataSource:
             systems (writes the user-data format), None for logs only.
         options: extra ``generate`` options (their ``field`` is a keyword of ``generate``).
         load: ``load(path, min_length) -> Dataset`` for logs in a fixed format without a
-            schema file; None: ``path`` is a dataset folder or schema file (SPEC §8).
+            schema file; None: ``path`` is a dataset folder or schema file (the README's user-data
+            format).
         fixed_split: episode ids per split for data with a published split; None: 70/20/10
             by episode with the preset's seed.
         default_path: the data used when none is given and nothing is generated.

@@ -167,6 +167,26 @@ class DynamicsModel:
             ) from None
 
     # --- evaluation --------------------------------------------------------------------
+    def check_range(self, theta: np.ndarray, where: str = "theta") -> None:
+        """Raise where θ (``[P]`` or ``[N, P]``) leaves a parameter's declared range.
+
+        Zero is accepted for a positive parameter: an oracle may switch an effect off (the
+        pendulum's gear ratio is 0 while the gears are apart).
+
+        Raises:
+            ValueError: a parameter declared ``positive=True`` is negative; names it, its
+                value and the first stage where it is.
+        """
+        arr = np.atleast_2d(np.asarray(theta, dtype=float))
+        bad = np.flatnonzero(self.positive_mask & (arr < 0).any(axis=0))
+        if bad.size:
+            i = int(bad[0])
+            stage = int(np.argmax(arr[:, i] < 0))
+            at = f" at stage {stage}" if arr.shape[0] > 1 else ""
+            raise ValueError(f"{where}: parameter {self.parameter_names[i]!r} of model "
+                             f"{self.name!r} is declared positive, got {arr[stage, i]:g}{at}; "
+                             "pass parameters within their declared range")
+
     def f_jax(self, x: jnp.ndarray, u: jnp.ndarray, theta: jnp.ndarray) -> jnp.ndarray:
         """ẋ for one sample: ``x [nx]``, ``u [nu]``, ``theta [P]`` -> ``[nx]`` (use vmap)."""
         return self.dynamics(JAX_OPS, x, u, theta)

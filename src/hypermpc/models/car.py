@@ -1,8 +1,8 @@
-"""The F1TENTH single-track (bicycle) model with a combined-slip Magic Formula (reference §5).
+"""The F1TENTH single-track (bicycle) model with a combined-slip Magic Formula (appendix D.2).
 
 State ``x = [v_x, v_y, r]`` (body-frame velocities and yaw rate), control
 ``u = [omega, delta]`` (wheel speed × tyre radius, steering angle). The equations follow
-reference §5.2–5.3 with the reference code's bugs fixed (SPEC §6):
+the authors' code with its bugs fixed:
 
 * the rear slip angle uses ``l_r`` (the reference used ``l_f``, marked FIXME there);
 * the front wheel's longitudinal speed uses ``l_f`` (the reference used ``l_r``);
@@ -17,8 +17,8 @@ makes the nominal forces equal to the reference's identified model (minus the bu
 five wheel-speed parameters of the reference (``I_e, K_fi, b1, b0, R``) have no effect on
 its dynamics and are left out.
 
-Singularities are guarded so that values *and* gradients stay finite everywhere (§5.3 notes
-the 0/0 at zero slip):
+Singularities are guarded so that values *and* gradients stay finite everywhere (the combined
+slip's ``κ_n/S`` is 0/0 at zero slip):
 
 * velocities in denominators (slip angles and slip ratios) are replaced by the smooth
   magnitude ``v_safe = (v⁴ + v_eps⁴)^(1/4)`` with ``v_eps = 0.05 m/s``. It equals ``|v|`` (the
@@ -52,9 +52,9 @@ __all__ = [
 ]
 
 MASS = 5.1
-"""Vehicle mass m [kg] (known, reference §5.2)."""
+"""Vehicle mass m [kg] (known, the paper's appendix D.2; the authors' value)."""
 WHEELBASE = 0.33
-"""Wheelbase L = l_f + l_r [m] (known, reference §5.2)."""
+"""Wheelbase L = l_f + l_r [m] (known, the paper's appendix D.2; the authors' value)."""
 GRAVITY = 9.81
 """Gravitational acceleration g [m/s²]."""
 REFERENCE_FRICTION = 0.8
@@ -66,7 +66,7 @@ SLIP_EPS = 1e-6
 DRAG_SIGN_SCALE = 0.1
 """Speed scale [m/s] of ``tanh(v_x / 0.1)``, the smooth sign(v_x) of the Coulomb drag."""
 
-# Identified values hard-coded in the reference's run_mpc_car.py (reference §5.4).
+# Identified values hard-coded in the authors' run_mpc_car.py.
 _VEHICLE = (
     Parameter("I_z", "kg m^2", 0.14583, positive=True, description="yaw moment of inertia"),
     Parameter("l_r", "m", 0.17317, positive=True,
@@ -118,7 +118,7 @@ def front_normal_force(l_r: Any) -> Any:
 
     Returns:
         ``F_zf`` [N], same shape as ``l_r``. With a time-varying ``l_r`` this is the load
-        transfer HyperPM models (paper's interpretability section, reference §5.2).
+        transfer HyperPM models (the paper's interpretability section).
     """
     return MASS * GRAVITY * l_r / WHEELBASE
 
@@ -130,13 +130,13 @@ def _v_safe(ops: Any, v: Any) -> Any:
 
 
 def _magic_formula(ops: Any, s: Any, b: Any, c: Any, d: Any, e: Any) -> Any:
-    # Standard sign (reference §5.3 flips E: BUG not copied).
+    # Standard sign (the authors' code flips E: a bug, not copied).
     bs = b * s
     return d * ops.sin(c * ops.atan(bs - e * (bs - ops.atan(bs))))
 
 
 def _tire(ops: Any, alpha: Any, kappa: Any, theta: Any, i0: int) -> tuple[Any, Any]:
-    """Normalised combined-slip friction coefficients ``(μ_x, μ_y)`` of one tyre (§5.3).
+    """Normalised combined-slip friction coefficients ``(μ_x, μ_y)`` of one tyre (authors' model).
 
     ``μ_y`` has the sign that *opposes* the slip angle (the reference returns ``-μy_raw``).
     """
@@ -171,7 +171,7 @@ def axle_forces(ops: Any, x: Any, u: Any, theta: Any) -> dict[str, Any]:
     l_f = WHEELBASE - l_r
     cd0, cd1, cd2 = theta[2], theta[3], theta[4]
 
-    # Static normal loads (reference §5.2); a time-varying l_r models load transfer.
+    # Static normal loads; a time-varying l_r models load transfer.
     f_zf = MASS * GRAVITY * l_r / WHEELBASE
     f_zr = MASS * GRAVITY * l_f / WHEELBASE
 
@@ -202,7 +202,7 @@ def _single_track(ops: Any, x: Any, u: Any, theta: Any) -> Any:
     i_z, l_r = theta[0], theta[1]
     f = axle_forces(ops, x, u, theta)
     sin_d, cos_d = ops.sin(delta), ops.cos(delta)
-    # Front forces rotated from the wheel frame into the body frame (reference §5.2).
+    # Front forces rotated from the wheel frame into the body frame.
     fx_front = f["F_xf"] * cos_d - f["F_yf"] * sin_d
     fy_front = f["F_xf"] * sin_d + f["F_yf"] * cos_d
     dv_x = (f["F_xr"] + fx_front - f["F_drag"]) / MASS + v_y * r

@@ -1,4 +1,4 @@
-"""The paper's pendulum model (reference §3.4) and its MPC variant with torque as a state.
+"""The paper's pendulum model (appendix B.1) and its MPC variant with torque as a state.
 
 A uniform rod of mass ``m`` and length ``l`` pivoting at one end (``I = m l² / 3``),
 viscous friction ``b``, Coulomb friction ``f`` with a smooth sign ``tanh(30 q̇)`` and a gear

@@ -1,4 +1,4 @@
-"""The rigid-body quadrotor carrying a payload on a rope (reference §4.4), one definition.
+"""The rigid-body quadrotor carrying a payload on a rope (appendix C.3), one definition.
 
 State ``x = [p (3, world), q (4, w-x-y-z, body→world), v (3, world), ω (3, body)]``,
 control ``u`` = the four rotor thrusts (N). With the rotation ``R(q)`` (normalised inside,
@@ -12,12 +12,12 @@ the ``2/|q|²`` form, so RK4's drift of ``|q|`` does not scale the thrust)::
 
 Rotors 1–4 sit at (x, y) = (−a_p, −a_r), (−a_p, a_r), (a_p, a_r), (a_p, −a_r) around the
 centre of mass with yaw-torque signs +, −, +, − (our MuJoCo scene). The parameters the
-predictors may vary are the three world-frame forces ``f`` (SPEC §4: additive, zero-centred,
-bounded by Δ_max newtons); drag, thrust and yaw coefficients and inertias are learnable in the
-constant fit only; the mass is the vehicle plus the payload (the oracle sets the vehicle's
-alone and feeds the true rope force as ``f``). Why the drag acts on all three velocity
-components and the arms differ per axis (the reference: horizontal drag, one arm of
-0.228 m): ``docs/drone.md``.
+predictors may vary are the three world-frame forces ``f`` (the paper's additional frame
+forces, Sec. 4.3: additive, zero-centred, bounded by Δ_max newtons); drag, thrust and yaw
+coefficients and inertias are learnable in the constant fit only; the mass is the vehicle
+plus the payload (the oracle sets the vehicle's alone and feeds the true rope force as
+``f``). Why the drag acts on all three velocity components and the arms differ per axis
+(the authors' code: horizontal drag, one arm of 0.228 m): ``docs/drone.md``.
 """
 
 from __future__ import annotations
@@ -34,9 +34,9 @@ ROLL_ARM = 0.18
 PITCH_ARM = 0.14
 """Lever arm of the rotors about the body y axis, m (|x| of the rotors)."""
 VEHICLE_MASS = 1.325
-"""kg (reference §4.1)."""
+"""kg (the paper, Sec. 4.3)."""
 PAYLOAD_MASS = 0.5
-"""kg (reference §4.1)."""
+"""kg (the paper, Sec. 4.3)."""
 YAW_COEFFICIENT = 0.0201
 """Yaw torque per newton of thrust, m: the MuJoCo Menagerie X2's value (docs/drone.md)."""
 

@@ -14,7 +14,7 @@ from hypermpc._refs import ObjectReferenceError, load_object, normalise_referenc
 from hypermpc.models._base import DynamicsModel
 
 __all__ = ["MODELS", "ModelError", "register_model", "get_model", "model_reference",
-           "model_signature", "resolve_model"]
+           "model_signature", "resolve_model", "check_model"]
 
 MODELS: dict[str, DynamicsModel] = {}
 """Registered models by name."""
@@ -23,6 +23,58 @@ _SOURCES: dict[str, str] = {}
 
 class ModelError(LookupError):
     """A model name or reference that cannot be resolved, or a model that does not match."""
+
+
+def _user_frames(exc: BaseException) -> str:
+    """The traceback's frames outside hypermpc, JAX and the standard library: the user's."""
+    import os
+    import sysconfig
+    import traceback
+
+    skip = tuple(os.path.dirname(p) for p in (__file__,)) + (
+        sysconfig.get_paths()["stdlib"], sysconfig.get_paths()["purelib"],
+        os.path.dirname(os.path.dirname(__file__)))
+    frames = [f for f in traceback.extract_tb(exc.__traceback__)
+              if not os.path.abspath(f.filename).startswith(skip)]
+    return "".join(traceback.format_list(frames)).rstrip()
+
+
+def check_model(model: DynamicsModel, source: str | None = None) -> None:
+    """Check a user's model once, when it is loaded: its dynamics run on a state, control and
+    the nominal parameters of the declared sizes and return one derivative per state.
+
+    The check traces the function (``jax.eval_shape``): it computes nothing, so it finds
+    what a model does wrong for every input (a wrong number of outputs, an exception) but not
+    NaN at particular values (training reports those).
+
+    Raises:
+        ModelError: the dynamics raise (the message has the model's reference, the exception
+            and the user's own frames of the traceback) or return the wrong shape or dtype.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    where = source or model.name
+    args = (jax.ShapeDtypeStruct((model.nx,), jnp.float32),
+            jax.ShapeDtypeStruct((model.nu,), jnp.float32),
+            jnp.asarray(model.nominal, jnp.float32))
+    try:
+        out = jax.eval_shape(model.f_jax, *args)
+    except Exception as exc:  # the user's code: any exception is theirs to see
+        frames = _user_frames(exc)
+        raise ModelError(
+            f"{where}: the dynamics raised {type(exc).__name__}: {exc}"
+            + (f"\n{frames}" if frames else "")
+            + f"\n(called with x [{model.nx}], u [{model.nu}] and the nominal θ; fix the "
+            "model's dynamics function)") from None
+    shape = getattr(out, "shape", None)
+    if shape != (model.nx,):
+        names = ", ".join(model.state_names)
+        raise ModelError(f"{where}: the dynamics returned shape {shape}, but the model has "
+                         f"{model.nx} states ({names}); return one derivative per state, "
+                         f"e.g. ops.stack([...]) of {model.nx} values")
+    if not jnp.issubdtype(out.dtype, jnp.floating):
+        raise ModelError(f"{where}: the dynamics returned {out.dtype} values; return floats")
 
 
 def model_signature(model: DynamicsModel) -> dict[str, list[str]]:
@@ -94,6 +146,7 @@ def resolve_model(name: str, source: str | None = None,
             raise ModelError(f"{source} is a {type(model).__name__}, not a DynamicsModel")
         if model.name != name:
             raise ModelError(f"{source} defines the model {model.name!r}, not {name!r}")
+        check_model(model, source)
         register_model(model, source)
     if signature is not None and dict(signature) != model_signature(model):
         raise ModelError(f"model {name!r} has changed since the run was written: states, "

@@ -1,6 +1,6 @@
 """The residual model variant ``ẋ = f(x, u, θ_nom) + NN(x, u)`` (baseline ``res``).
 
-As in the reference (§1.10, §3.5) the network's weights *are* the model's parameters, so the
+As in the authors' code the network's weights *are* the model's parameters, so the
 residual model is an ordinary :class:`DynamicsModel` — the same definition runs in JAX and
 CasADi — and it is trained by the constant-parameter predictor. The nominal physical
 parameters are fixed (not learnable) at the values of a previously trained constant model.

@@ -101,10 +101,10 @@ def kkt_residual(h, g, a, lba, uba, lbx, ubx, x, lam_a, lam_x, inf: float = np.i
 COND_BLOCK = 8
 """Stages per condensed stage of the default partial condensing (``qp_cond_n="auto"``).
 
-Measured with the direct HPIPM interface (``docs/decisions.md``, "Partial condensing"):
-blocks of 4–9 stages were the fastest for the pendulum at N = 80 and 350 (3 states, one
-control) and for the drone at N = 160 (13 states, 4 controls); no condensing took 1.2–1.7×
-as long, blocks of 35 stages 1.5× and of 70 stages 3×.
+Measured with the direct HPIPM interface (``docs/decisions.md``, "Partial condensing"; the
+pendulum's with ``python benchmarks/mpc.py --condensing``): blocks of 4–9 stages were the
+fastest for the pendulum at N = 80 and 350 (3 states, one control) and for the drone at
+N = 160 (13 states, 4 controls); no condensing, and much longer blocks, were slower.
 """
 
 

@@ -1,7 +1,7 @@
 """Native code for CasADi functions: generated C compiled once, cached by its content.
 
-CasADi evaluates SX functions in a virtual machine; the same function compiled to C is an
-order of magnitude faster, which is what a real-time MPC step needs (the per-stage
+CasADi evaluates SX functions in a virtual machine; the same function compiled to C is
+much faster, which is what a real-time MPC step needs (the per-stage
 linearisation of a 13-state model). The C code is generated into a cache folder, compiled
 with the system's C compiler (``$CC`` or ``cc``) into a shared library named by the hash of
 the code, and loaded with ``casadi.external``; another process, or the next build of the

@@ -9,7 +9,7 @@ the same values to the last bit:
 - with a C compiler: one SX function of a stage ``(x_k, v_k, θ_k, r_k, x_{k+1})`` compiled to
   native code (:mod:`hypermpc.mpc._compile`) and mapped over the horizon, the QP matrices
   assembled from its blocks by an MX function (their sparsity is fixed, so the QP solver is
-  built once) — several times faster for a model such as the 13-state quadrotor;
+  built once) — much faster for a model such as the 13-state quadrotor;
 - without: one SX function of the whole horizon in CasADi's virtual machine, the faster of
   the two there.
 """
@@ -134,7 +134,7 @@ def build_linearisation(ocp: OCP, regularisation: float = 0.0, compile: bool = T
     lower = ca.vertcat(x0 - w[:nx], ca.DM(tr.w_lower[nx:]) - w[nx:])
     upper = ca.vertcat(x0 - w[:nx], ca.DM(tr.w_upper[nx:]) - w[nx:])
     # the finiteness check, over the stage blocks the assembled matrices are made of (a sum
-    # over the assembled MX matrices is a dense product: 50 ms a call at the drone's N = 160)
+    # over the assembled MX matrices is a dense product, far slower at the drone's N = 160)
     checksum = (ca.sum1(ca.vec(hess)) + ca.sum1(ca.vec(hess_n)) + ca.sum1(gradient)
                 + ca.sum1(ca.vec(jac)) + ca.sum1(constraints))
     function = ca.Function("linearise", [z], [

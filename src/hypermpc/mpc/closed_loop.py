@@ -7,7 +7,7 @@ the MPC state built from an observation, the state the predictor's history recor
 controls a plan applies, the score of an episode (cost, success, metrics), its initial
 conditions and, optionally, an oracle's parameters. :func:`run_episode` runs HyperMPC
 (Algorithm 1) on them; :func:`run_controller` runs every episode of one trained run;
-:func:`summarise` gives the ``mpc`` entry of ``results.json`` (SPEC §7).
+:func:`summarise` gives the ``mpc`` entry of ``results.json`` (schema in the README).
 """
 
 from __future__ import annotations
@@ -185,6 +185,8 @@ class EpisodeResult:
         inexact_steps: steps that took an unconverged but KKT-checked QP step.
         retried_steps: steps whose QP was solved a second time with the retry settings.
         over_budget_steps: steps whose QP stopped at the solver's ``qp_budget``.
+        theta_out_of_range_steps: steps whose θ left a parameter's declared range
+            (:attr:`~hypermpc.mpc.controller.StepInfo.theta_out_of_range`).
         period_ms: the control period, ms (a step over it — inference and solve — would
             miss its deadline on a real system).
         plans: with ``keep_plans``, every step's :class:`~hypermpc.mpc.solver.Plan` (the
@@ -205,6 +207,7 @@ class EpisodeResult:
     inexact_steps: int = 0
     retried_steps: int = 0
     over_budget_steps: int = 0
+    theta_out_of_range_steps: int = 0
     period_ms: float = float("nan")
     plans: list | None = None
     stage_theta: np.ndarray | None = None
@@ -237,7 +240,7 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
     states, hidden, thetas, plans, stage_theta = [], [], [], [], []
     applied = np.zeros((T, last.shape[0]))
     solve_ms, inference_ms = np.zeros(T), np.zeros(T)
-    failed, inexact, retried, over_budget, statuses = 0, 0, 0, 0, {}
+    failed, inexact, retried, over_budget, outside, statuses = 0, 0, 0, 0, 0, {}
     for t in range(T):
         x = task.mpc_state(obs, last)
         states.append(x)
@@ -253,6 +256,7 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
         inexact += info.status.inexact_qp > 0
         retried += info.status.qp_retries > 0
         over_budget += info.status.status == "over_budget"
+        outside += info.theta_out_of_range
         if not info.status.success:
             failed += 1
             statuses[info.status.message] = statuses.get(info.status.message, 0) + 1
@@ -265,9 +269,10 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
     signals = {k: np.array([h[k] for h in hidden], dtype=float) for k in hidden[0]}
     return EpisodeResult(initial, states, applied, signals, np.asarray(thetas),
                          task.score(states, applied), failed, solve_ms, inference_ms,
-                         statuses, inexact, retried, over_budget, task.period * 1e3,
-                         plans if keep_plans else None,
-                         np.asarray(stage_theta) if keep_plans else None)
+                         statuses, inexact, retried, over_budget,
+                         theta_out_of_range_steps=outside, period_ms=task.period * 1e3,
+                         plans=plans if keep_plans else None,
+                         stage_theta=np.asarray(stage_theta) if keep_plans else None)
 
 
 def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str | None = None
@@ -339,7 +344,7 @@ def episode_record(episode: EpisodeResult) -> dict:
 
 
 def summarise(episodes: list[EpisodeResult]) -> dict:
-    """The ``mpc`` entry of results.json (SPEC §7) for one controller."""
+    """The ``mpc`` entry of results.json (schema in the README) for one controller."""
     costs = np.array([e.cost for e in episodes])
     solve = np.concatenate([e.solve_ms for e in episodes])
     inference = np.concatenate([e.inference_ms for e in episodes])
@@ -355,6 +360,8 @@ def summarise(episodes: list[EpisodeResult]) -> dict:
         "qp_retry_step_fraction": float(sum(e.retried_steps for e in episodes) / steps),
         "over_budget_step_fraction": float(sum(e.over_budget_steps for e in episodes) / steps),
         "over_period_step_fraction": float(sum(e.over_period_steps for e in episodes) / steps),
+        "theta_out_of_range_step_fraction": float(
+            sum(e.theta_out_of_range_steps for e in episodes) / steps),
         "step_ms_p95": float(np.percentile(solve + inference, 95)),
         "solve_ms_median": float(np.median(solve)),
         "solve_ms_p95": float(np.percentile(solve, 95)),

@@ -82,12 +82,16 @@ class StepInfo:
         status: the solver's :class:`~hypermpc.mpc.solver.SolveStatus`.
         solve_s: wall time of the solve, s.
         inference_s: wall time of the parameter source (planned controls included), s.
+        theta_out_of_range: a stage's θ left a parameter's declared range (a negative
+            ``positive=True`` parameter, which an unbounded predictor such as HyperDynamics
+            can give; the solver used it as given).
     """
 
     theta: np.ndarray
     status: SolveStatus
     solve_s: float
     inference_s: float
+    theta_out_of_range: bool = False
 
 
 class HyperMPC:
@@ -152,8 +156,9 @@ class HyperMPC:
         start = time.perf_counter()
         theta = self.parameters(self.buffer.states, self.buffer.controls, self.planned())
         inference = time.perf_counter() - start
-        plan, status = self.solver.solve(x0, theta, x_ref)
-        return plan, StepInfo(theta, status, status.solve_time_s, inference)
+        plan, status = self.solver.solve(x0, theta, x_ref, check_range=False)
+        outside = bool(np.any(np.asarray(theta)[..., self.solver.ocp.model.positive_mask] < 0))
+        return plan, StepInfo(theta, status, status.solve_time_s, inference, outside)
 
     def observe(self, state, control) -> None:
         """Record that ``control`` was applied from ``state`` (after each step).

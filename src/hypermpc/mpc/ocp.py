@@ -15,9 +15,9 @@ the plan one first interval later (:meth:`OCP.shift`).
 
 Parameter timing in the MPC: θ_k is held constant over interval ``k`` (the RK4 step ``k``
 uses θ_k at its start, midpoint and end). Training samples θ at each step's start, midpoint
-and end (SPEC §5); with the MPC step equal to the training step the difference is the
-variation of θ within one step, which the B-spline parameter trajectory keeps small. To feed
-a HyperPM trajectory, sample it at the interval starts ``t_k`` (or midpoints).
+and end (:mod:`hypermpc.integrate`); with the MPC step equal to the training step the
+difference is the variation of θ within one step, which the B-spline parameter trajectory
+keeps small. To feed a HyperPM trajectory, sample it at the interval starts ``t_k`` (or midpoints).
 
 Objective: ``Σ_{k<N} ℓ(x_k, u_k, x_ref_k) + ℓ_N(x_N, x_ref_N)``, with no ``dt`` scaling;
 ``cost_per_second=True`` weights stage ``k`` by its interval length ``h_k`` (a time
@@ -308,15 +308,18 @@ class OCP:
             return self.discrete_dynamics.mapaccum("simulate", self.n_nodes)
         return self.interval_dynamics.mapaccum("simulate", self.n_nodes)
 
-    def theta_stages(self, theta, where: str = "theta") -> np.ndarray:
+    def theta_stages(self, theta, where: str = "theta", check_range: bool = True
+                     ) -> np.ndarray:
         """Validate θ and return it as ``[N, P]`` (``[P]`` is held over the horizon).
 
         Args:
             theta: ``[P]`` or ``[N, P]`` parameters (model units).
             where: argument name for error messages.
+            check_range: also reject a parameter outside its declared range.
 
         Raises:
-            ValueError: wrong shape or non-finite values.
+            ValueError: wrong shape, non-finite values, or (``check_range``) a parameter
+                declared ``positive=True`` that is negative.
         """
         arr = np.asarray(theta, dtype=float)
         n, p = self.n_nodes, self.n_params
@@ -327,6 +330,8 @@ class OCP:
                              f" parameters {list(self.model.parameter_names)}), got {arr.shape}")
         if not np.isfinite(arr).all():
             raise ValueError(f"{where} contains NaN or inf")
+        if check_range:
+            self.model.check_range(arr, where)
         return arr
 
     def simulate(self, x0, controls, theta) -> np.ndarray:

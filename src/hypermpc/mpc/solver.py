@@ -17,7 +17,10 @@ Methods (``build_solver(ocp, method=...)``):
     condensed to ``qp_cond_n`` stages (default ``⌈N/8⌉``) as acados does. Without a C
     compiler, or with options only CasADi's interface has, the same QP goes through
     ``casadi.conic("hpipm")`` (``qp_interface="casadi"``): the same steps (to the QP
-    solver's tolerance), 1.5–3× slower (``docs/decisions.md``, "HPIPM called directly").
+    solver's tolerance), but slower: that interface finds the stage blocks in the whole
+    horizon's sparse matrices on every call, turns a soft bound into slack controls and
+    general rows, and does not condense (:mod:`hypermpc.mpc._hpipm`; measurements in
+    ``benchmarks/README.md``).
 
     Why this solver: of the candidates in the CasADi wheel timed by
     ``python benchmarks/mpc.py --candidates`` (QP solvers behind the same Gauss–Newton step,
@@ -235,10 +238,10 @@ class MPCSolver:
         return Plan(np.tile(np.asarray(x0, dtype=float), (ocp.n_nodes + 1, 1)),
                     np.tile(u, (ocp.n_nodes, 1)))
 
-    def _theta_vector(self, theta) -> np.ndarray:
+    def _theta_vector(self, theta, check_range: bool = True) -> np.ndarray:
         ocp = self.ocp
         if ocp.stage_parameters:
-            return ocp.theta_stages(theta).ravel()
+            return ocp.theta_stages(theta, check_range=check_range).ravel()
         arr = np.asarray(theta, dtype=float)
         if arr.shape != (ocp.n_params,):
             raise ValueError(f"theta: this OCP has stage_parameters=False and takes one θ of "
@@ -246,6 +249,8 @@ class MPCSolver:
                              "stage_parameters=True for a trajectory [N, P]")
         if not np.isfinite(arr).all():
             raise ValueError("theta contains NaN or inf")
+        if check_range:
+            ocp.model.check_range(arr)
         return arr
 
     def _x_ref_vector(self, x_ref) -> np.ndarray:
@@ -261,7 +266,8 @@ class MPCSolver:
         return arr.ravel()
 
     # --- the control step ----------------------------------------------------------------
-    def solve(self, x0, theta, x_ref, warm_start: Plan | None = None) -> tuple[Plan, SolveStatus]:
+    def solve(self, x0, theta, x_ref, warm_start: Plan | None = None, *,
+              check_range: bool = True) -> tuple[Plan, SolveStatus]:
         """Solve the OCP for the measured state, parameter trajectory and reference.
 
         Args:
@@ -273,6 +279,11 @@ class MPCSolver:
                 (:meth:`OCP.shift`, the real-time warm start), or :meth:`cold_start` on the
                 first call. A guess with NaN/inf is replaced by :meth:`cold_start`
                 (``status.cold_start``).
+            check_range: reject θ outside the parameters' declared ranges (a negative
+                ``positive=True`` parameter: a caller's mistake). :class:`HyperMPC` passes
+                False: a predictor's θ is what it learned (HyperDynamics adds an unbounded
+                output to θ_base, as the paper defines it), and the closed loop counts the
+                steps with such θ instead.
 
         Returns:
             ``(plan, status)``. On failure ``plan`` is the warm start that was used (over
@@ -287,7 +298,8 @@ class MPCSolver:
         if x0.shape != (self.ocp.nx,) or not np.isfinite(x0).all():
             raise ValueError(f"x0: expected {self.ocp.nx} finite values "
                              f"{list(self.ocp.model.state_names)}, got {x0!r}")
-        theta_vec, x_ref_vec = self._theta_vector(theta), self._x_ref_vector(x_ref)
+        theta_vec = self._theta_vector(theta, check_range)
+        x_ref_vec = self._x_ref_vector(x_ref)
         if warm_start is None:
             warm_start = (self.ocp.shift(self.last_plan) if self.last_plan is not None
                           else self.cold_start(x0))

@@ -1,4 +1,4 @@
-"""Parameter predictors behind one interface (SPEC §4)."""
+"""Parameter predictors behind one interface (the paper's baselines, Sec. 4.1, and HyperPM)."""
 
 from hypermpc.predictors._base import (
     Frozen,

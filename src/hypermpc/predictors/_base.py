@@ -1,7 +1,7 @@
 """The one predictor interface and the pieces every predictor shares.
 
 Every parameter predictor maps ``(history states, history controls, planned controls)`` to
-the control points of a parameter trajectory over the horizon (SPEC §3). Constant and
+the control points of a parameter trajectory over the horizon. Constant and
 HyperDynamics predictors return one control point (a constant trajectory); HyperPM returns
 ``n``. Training, evaluation and MPC only call :meth:`Predictor.__call__` and evaluate the
 returned control points with a basis matrix (:func:`hypermpc.bspline.basis_matrix`).
@@ -77,12 +77,12 @@ def from_raw(raw: jax.Array, positive: jax.Array) -> jax.Array:
 
 
 def small_normal(key, shape, std: float = 1e-3) -> jax.Array:
-    """``N(0, std²)`` initialisation (reference §1.6: last layers start near zero)."""
+    """``N(0, std²)`` initialisation (the authors' code starts the last layers near zero)."""
     return std * jax.random.normal(key, shape)
 
 
 class HistoryNormaliser(eqx.Module):
-    """Turns raw history rows into network features (reference §1.9).
+    """Turns raw history rows into network features (the paper's appendix B.3 for the pendulum).
 
     Angles become ``(sin, cos)``; other states and controls are divided by a per-channel
     scale (the maximum |value| of the training set, stored with the checkpoint); states

@@ -14,7 +14,7 @@ __all__ = ["ConstantPredictor"]
 
 
 class ConstantPredictor(Predictor):
-    """One parameter vector held over the whole horizon (reference §1.10).
+    """One parameter vector held over the whole horizon (the paper's ``const_s`` / ``const_l``).
 
     Positive parameters are stored as logs; parameters flagged not learnable stay at their
     initial value (their gradient is stopped).

@@ -1,8 +1,9 @@
 """HyperDynamics (``hd_s``, ``hd_l``): one parameter vector from the history, held constant.
 
-Reference §1.10: GRU encoder -> Linear(d_h, width) -> ReLU -> Linear(width, P), additive on
-a fixed base ``θ = θ_base + fc(h)`` (unbounded, not log-parametrised), last layers
-initialised ``N(0, 0.001²)`` with zero biases so it starts at θ_base.
+The paper's HD baseline (Sec. 4.1) as the authors' code builds it: GRU encoder ->
+Linear(d_h, width) -> ReLU -> Linear(width, P), additive on a fixed base
+``θ = θ_base + fc(h)`` (unbounded, not log-parametrised), last layers initialised
+``N(0, 0.001²)`` with zero biases so it starts at θ_base.
 """
 
 from __future__ import annotations

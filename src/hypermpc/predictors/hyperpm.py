@@ -1,6 +1,6 @@
 """HyperPM (``hyperpm``) and its ablation without planned-control input (``hyperpm_eac``).
 
-The network of the paper's appendix and reference §1.6 (``CausalHyperModel2``)::
+The network of the paper's appendix A.1, as the authors' ``CausalHyperModel2`` builds it::
 
     h   = GRU(normalise(history))                       [d_h]
     a1  = tanh(W_up h + b_up)                           [32]
@@ -12,8 +12,8 @@ The network of the paper's appendix and reference §1.6 (``CausalHyperModel2``):
     θ_i = θ_const · Δ_i                                 (θ_const = exp(c) if positive)
 
 for the V parameters the model lets vary (every learnable one by default); the others stay
-at θ_const. A parameter flagged ``additive`` (a zero-centred force, SPEC §4's drone
-exception) varies as ``θ_i = θ_const + Δ_max · tanh(o)`` in its own unit instead.
+at θ_const. A parameter flagged ``additive`` (a zero-centred force: the paper's drone
+frame forces) varies as ``θ_i = θ_const + Δ_max · tanh(o)`` in its own unit instead.
 
 The noise multiplies every control point except the first by ``N(1, σ_robust)`` and is
 applied in training only. ``W1, W2, W_12, W_h2 ~ N(0, 0.001²)`` with zero biases, so at
@@ -181,7 +181,7 @@ class HyperPMPredictor(Predictor):
             if key is None:
                 raise ValueError("HyperPM needs a PRNG key in training mode (σ_robust noise)")
             noise = 1.0 + self.sigma_robust * jax.random.normal(key, points.shape, points.dtype)
-            noise = noise.at[0].set(1.0)  # the first point is not perturbed (reference §1.3)
+            noise = noise.at[0].set(1.0)  # the first point is not perturbed (authors' code)
             points = points * noise
         return points
 

@@ -1,4 +1,4 @@
-"""Predictor specifications (names of SPEC §4) and the factory that builds them.
+"""Predictor specifications (``const_s`` … ``hyperpm_eac`` and variants) and their factory.
 
 A :class:`PredictorSpec` is a frozen description — architecture, training mode, batch size,
 regulariser — from which :func:`build_predictor` makes the module. Specs are stored in
@@ -48,7 +48,7 @@ class HyperDynamicsConfig:
 
 @dataclass(frozen=True)
 class HyperPMConfig:
-    """HyperPM hyper-parameters (paper appendix tables; reference §1.6 for the rest)."""
+    """HyperPM hyper-parameters (the paper's appendix tables; the authors' code for the rest)."""
 
     n_control_points: int
     gru_size: int
@@ -81,7 +81,7 @@ Architecture = HyperDynamicsConfig | HyperPMConfig | ResidualConfig | None
 
 @dataclass(frozen=True)
 class PredictorSpec:
-    """One predictor of SPEC §4 with its training settings.
+    """One predictor (a paper baseline, HyperPM or a variant) with its training settings.
 
     Attributes:
         name: the interface name (``const_s``, ``hyperpm``, ...).

@@ -117,6 +117,29 @@ def evaluate_windows(predictor: Predictor, data: Batch, *, dt: float, weights: n
     return np.concatenate(errors), np.concatenate(states), np.concatenate(thetas)
 
 
+def _model_nan(predictor: Predictor, train: Windows) -> str:
+    """Why a divergence is the model's, or "" when its dynamics are finite at the start.
+
+    Evaluates the model's dynamics at the initial parameters (θ_const) on the first
+    training window's initial state and control: NaN/inf there is not the optimiser's doing.
+    """
+    model = predictor.model
+    x0, u0 = train.states[0, 0], train.controls[0, 0]
+    with np.errstate(all="ignore"):
+        xdot = np.asarray(model.f_jax(jnp.asarray(x0), jnp.asarray(u0),
+                                      jnp.asarray(predictor.theta_const)))
+    if np.isfinite(xdot).all():
+        return ""
+    theta = np.asarray(predictor.theta_const)
+    shown = (f"{dict(zip(model.parameter_names, theta.tolist(), strict=True))}"
+             if theta.size <= 12 else f"({theta.size} values)")
+    return (f"The model {model.name!r} itself gives a non-finite derivative {xdot.tolist()} at "
+            f"its initial parameters {shown} on the first training window's state "
+            f"{np.asarray(x0).tolist()} and control {np.asarray(u0).tolist()}: check the "
+            "model's dynamics (a division by zero, a log or sqrt of a negative number), not "
+            "the optimiser's settings.")
+
+
 def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: Windows,
         val: Windows, *, dt: float, weights: np.ndarray, run_dir: str | Path | None = None,
         run_config: RunConfig | None = None, resume: bool = False,
@@ -263,12 +286,13 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
     result = TrainResult(eqx.combine(best_params, static), best_epoch, best_val, history,
                          status, reason, time.perf_counter() - t0)
     if status == "diverged":
+        advice = _model_nan(predictor, train)
         err = TrainingDiverged(
             f"training of {spec.name!r} diverged: {reason}. The best checkpoint "
             f"(epoch {best_epoch}, validation error {best_val:.4g}) is kept"
             + (f" in {run_dir}" if run_dir else "")
-            + ". Try a smaller learning rate or a tighter gradient clip (preset settings), "
-            "or check the data for implausible values.")
+            + (f". {advice}" if advice else ". Try a smaller learning rate or a tighter "
+               "gradient clip (preset settings), or check the data for implausible values."))
         err.result = result
         raise err
     return result

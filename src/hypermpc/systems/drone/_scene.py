@@ -1,10 +1,12 @@
 """The MuJoCo scene of the quadrotor with a rope-suspended payload: geometry, ropes, MJCF.
 
-The scene follows reference §4.1 (``drone_sim.py``, built on the Menagerie Skydio X2), from
+The scene follows the authors' ``drone_sim.py`` (built on the Menagerie Skydio X2, the paper's
+appendix C.1), from
 primitive geoms only: four rotor ellipsoids of 0.25 kg and a fuselage ellipsoid of 0.325 kg
 (1.325 kg in all), four thrust motors at the rotors, a floor at z = 0, and a 0.5 kg point
 mass on a massless, length-limited spatial tendon (the paper's "rope attached at the centre
-of mass", §C.1). Fluid drag is on (air density and viscosity), as in the reference.
+of mass", appendix C.1). Fluid drag is on (air density and viscosity), as in the authors'
+scene.
 
 State, as recorded and observed (13 numbers, the analytic model's convention):
 ``[x, y, z, qw, qx, qy, qz, vx, vy, vz, bx, by, bz]`` = the vehicle's centre of mass in the
@@ -21,8 +23,8 @@ Deliberate departures from the reference scene (for docs/drone.md):
 - The yaw moment is :data:`YAW_COEFFICIENT` = 0.0201 N m per N of thrust (the Menagerie X2;
   the reference scene has 0.201, ten times a propeller's drag-to-thrust ratio).
 - The rope's limit is stiffer than MuJoCo's default (:data:`ROPE_SOLREF`), so it stretches
-  by < 1 % (≈ 6 % with the default) in the datasets; the payload starts hanging, not
-  stretched by 0.2 m.
+  by < 1 % in the datasets (far more with the default; ``docs/drone.md``); the payload
+  starts hanging, not stretched by 0.2 m.
 - A second rope, :data:`CHAIN` (beyond the paper): a lumped-mass rope (:class:`Rope`).
 
 The simulator is :mod:`hypermpc.systems.drone.sim` (which re-exports the public names here).
@@ -48,7 +50,8 @@ GRAVITY = 9.81
 reference's scene and PID use; its analytic model's ``g0 = 9.80665`` differs by 0.04 %)."""
 
 VEHICLE_MASS = 1.325
-"""Mass of the vehicle, kg (reference §4.1, paper §C.1): 4 rotors of 0.25 + fuselage 0.325."""
+"""Mass of the vehicle, kg (the paper, Sec. 4.3): 4 rotors of 0.25 + fuselage 0.325, as in the
+authors' scene."""
 
 PAYLOAD_MASS = 0.5
 """Default payload mass, kg (the paper's main setting)."""
@@ -63,7 +66,7 @@ YAW_COEFFICIENT = 0.0201
 """Yaw moment per newton of thrust, N m/N: ``Mz = c (u1 - u2 + u3 - u4)`` (Menagerie X2)."""
 
 MAX_THRUST = 13.0
-"""Upper end of each motor's ``ctrlrange`` [0, 13], N (reference §4.1)."""
+"""Upper end of each motor's ``ctrlrange`` [0, 13], N (the authors' scene)."""
 
 _ROTOR_XY = ((-PITCH_ARM, -ROLL_ARM), (-PITCH_ARM, ROLL_ARM), (PITCH_ARM, ROLL_ARM),
              (PITCH_ARM, -ROLL_ARM))
@@ -104,9 +107,9 @@ ALLOCATION.setflags(write=False)
 
 ROPE_SOLREF = (0.002, 1.0)
 """``solreflimit`` of the rope: time constant 2 ms (MuJoCo's floor of 2 physics steps at 1e-3
-s), critical damping. The rope stretches most when it snaps taut: by at most 0.86 % and
-0.78 % of L in two 300-flight datasets (seeds 0, 1), 99.9 % of samples by < 0.03 %. MuJoCo's
-default 20 ms lets it stretch by ≈ 6 %, 4 ms by ≈ 0.8 % on 6 flights where 2 ms gives 0.2 %."""
+s), critical damping. The rope stretches most when it snaps taut; the stiffest limit MuJoCo
+allows keeps that under 1 % of L in the datasets, where MuJoCo's default 20 ms lets it
+stretch several times more (the measurements: ``docs/drone.md``)."""
 
 ROPE_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 """``solimplimit`` of the tendon rope: impedance close to 1, so a steady pull stretches it by
@@ -163,8 +166,8 @@ TENDON = Rope()
 CHAIN = Rope(segments=4, mass_fraction=0.05)
 """A rope with mass (``rope="chain"``): 4 segments joined at 3 beads of 8.3 g (5 % of the
 0.5 kg payload). Each segment's limit yields like the tendon's, so the stretches add up
-when the chain snaps taut: ≈ 0.9 % at most over 12 flights with 4 segments, ≈ 2 % with 5 or
-6 (the tendon: ≈ 0.2 %)."""
+when the chain snaps taut; more segments stretch more, which is why there are only 4
+(``docs/drone.md``)."""
 
 _ROPES = {"tendon": TENDON, "chain": CHAIN}
 
@@ -200,7 +203,7 @@ def _point_mass(name: str, radius: float, mass: float, rgba: str) -> str:
 
 def build_drone_xml(rope_length: float = 1.0, rope: str | Rope = "tendon",
                     timestep: float = 1e-3, payload_mass: float = PAYLOAD_MASS) -> str:
-    """MJCF text of the quadrotor with its rope and payload (reference §4.1, module notes).
+    """MJCF text of the quadrotor with its rope and payload (the authors' scene, module notes).
 
     Args:
         rope_length: ``L``, m (>= 1e-3; 0.01 makes the payload move with the vehicle).

@@ -1,6 +1,7 @@
 """The drone's datasets: cascaded-PID flights along random smooth references, in the data format.
 
-Each episode (reference §4.2–4.3) tracks random references of altitude, roll, pitch and yaw
+Each episode (the paper's appendix C.2, details from the authors' code) tracks random
+references of altitude, roll, pitch and yaw
 with a cascaded P(D) controller whose gains are drawn per episode; the horizontal position
 is not controlled, so the vehicle drifts. Threads each step one ``MjData``; MuJoCo releases
 the GIL inside ``mj_step``, so they run in parallel while one of them runs its controller.
@@ -57,16 +58,16 @@ __all__ = ["generate_episodes", "generate_drone_data", "ALTITUDE_RANGE", "ATTITU
 _log = logging.getLogger(__name__)
 
 N_CONTROL_POINTS = 25
-"""Control points of each reference spline, ~ U(-1, 1) with the first and last 0 (§4.2)."""
+"""Control points of each reference spline, ~ U(-1, 1) with the first and last 0 (authors' code)."""
 
 WARMUP_S = 1.0
-"""Samples with ``t <= WARMUP_S`` track 2 m altitude and a level attitude (§4.2: i <= 100)."""
+"""Samples with ``t <= WARMUP_S`` track 2 m altitude and a level attitude (the authors' warm-up)."""
 
 INITIAL_ALTITUDE = 2.0
 """Altitude of the hover an episode starts from, and of the warm-up reference, m."""
 
 ATTITUDE_KP_RANGE = (1.5, 6.0)
-"""Attitude loop: desired body rate per rad of error, 1/s, drawn per episode (§4.2)."""
+"""Attitude loop: desired body rate per rad of error, 1/s, drawn per episode (authors' range)."""
 
 ALTITUDE_KP_RANGE = (3.0, 15.0)
 """Altitude loop: desired vertical velocity per m of error, 1/s, drawn per episode."""
@@ -75,12 +76,12 @@ VERTICAL_VELOCITY_KP_RANGE = (3.0, 15.0)
 """Vertical-velocity loop: acceleration command per m/s of error, 1/s, drawn per episode."""
 
 RATE_KP = 0.7
-"""Body-rate loop: moment per rad/s of error, N m s/rad (§4.2)."""
+"""Body-rate loop: moment per rad/s of error, N m s/rad (authors' gain)."""
 
 DERIVATIVE_GAIN = 1e-4
 """``kd`` of the attitude, altitude and vertical-velocity loops, s (module notes)."""
 
-MAX_RATE, MAX_CLIMB = 5.0, 10.0  # limits of the desired body rates (rad/s), climb (m/s), §4.2
+MAX_RATE, MAX_CLIMB = 5.0, 10.0  # the authors' limits: desired body rates (rad/s), climb (m/s)
 
 MIN_TILT_COSINE = 0.5
 """The tilt compensation divides the collective thrust by at most 1 / 0.5."""
@@ -117,7 +118,7 @@ def _fly(sim: DroneSimulator, references: list, gains: tuple[float, float, float
         _, _, z, qw, qx, qy, qz, _, _, vz, bx, by, bz = state
         if not z_low <= z <= z_high:
             return False
-        # ZYX Euler angles of the body→world quaternion (reference §4.2)
+        # ZYX Euler angles of the body→world quaternion (as the authors' PID)
         tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # vertical component of the body z axis
         roll = math.atan2(2.0 * (qw * qx + qy * qz), tilt)
         pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
@@ -151,7 +152,7 @@ def _fly(sim: DroneSimulator, references: list, gains: tuple[float, float, float
         u = [max(0.0, min(MAX_THRUST, b + scale * y))
              for b, y in zip(base, yaw_part)]  # noqa: B905
         thrusts[i] = u
-        if i + 1 < n_samples:  # row i's thrusts act during [t_i, t_{i+1}) (reference §4.2)
+        if i + 1 < n_samples:  # row i's thrusts act during [t_i, t_{i+1}) (authors' data)
             ctrl[sim._ctrl] = u
             sim.advance()
     return True
@@ -165,7 +166,7 @@ def _fly_episodes(episodes: np.ndarray, references: np.ndarray, gains: np.ndarra
     sim = DroneSimulator(**simulator)
     # No geom can reach the floor while the CoM stays above ALTITUDE_RANGE[0] = 0.5 m (the
     # vehicle's farthest point is 0.36 m from its CoM, the payload does not collide), and an
-    # episode that goes lower is redrawn: collision detection would only cost time (~15 %).
+    # episode that goes lower is redrawn: collision detection would only cost time.
     sim.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     ok = np.zeros(len(episodes), dtype=bool)
     start = np.array([0.0, 0.0, INITIAL_ALTITUDE, 1.0] + [0.0] * 9)
@@ -197,7 +198,7 @@ def generate_episodes(n_episodes: int, seed: int, *, rope_length: float = 1.0,
                       sample_time: float = 0.01, timestep: float = 1e-3,
                       n_threads: int | None = None, payload_mass: float = PAYLOAD_MASS
                       ) -> dict[str, np.ndarray]:
-    """Fly episodes along random references with the cascaded PID (reference §4.2–4.3).
+    """Fly episodes along random references with the cascaded PID (the paper's appendix C.2).
 
     Per episode: 25 control points ~ U(-1, 1) (first and last 0) for each of altitude, roll,
     pitch and yaw, a degree-4 clamped B-spline ``s`` over the episode, ``z_ref = 2 s + 4.5``

@@ -1,7 +1,7 @@
 """Quadrotor with a rope-suspended payload: the MuJoCo simulator of the drone experiments.
 
-:class:`DroneSimulator` steps the scene of :mod:`hypermpc.systems.drone._scene` (reference
-§4.1, with the departures listed there) one sample at a time; :class:`DronePlant` is the
+:class:`DroneSimulator` steps the scene of :mod:`hypermpc.systems.drone._scene` (the authors'
+scene, with the departures listed there) one sample at a time; :class:`DronePlant` is the
 same simulator behind the closed loop's :class:`~hypermpc.mpc.closed_loop.Plant`.
 
 State, as recorded and observed (13 numbers, the analytic model's convention):
@@ -66,7 +66,8 @@ class DroneSimulator:
     Args:
         rope_length: ``L``, m (>= 1e-3; 0.01 gives a payload that moves with the vehicle).
         rope: ``"tendon"`` (the paper's massless rope), ``"chain"`` or a :class:`Rope`.
-        timestep: physics step, s (1e-3 for the datasets, 1e-4 for MPC evaluation; §4.1).
+        timestep: physics step, s (1e-3 for the datasets, 1e-4 for MPC evaluation, as in
+            the authors' code).
         sample_time: control/observation period, s (an integer multiple of ``timestep``).
         payload_mass: kg.
 
@@ -252,7 +253,7 @@ class DroneSimulator:
 
 
 class DronePlant(Plant):
-    """The simulator as a closed-loop plant: 1e-4 s physics by default (reference §4.7).
+    """The simulator as a closed-loop plant: 1e-4 s physics by default (the authors' MPC runs).
 
     ``reset(initial)`` takes the 13-state (payload hanging at rest), ``step`` the thrusts;
     :meth:`hidden` is what an oracle may read.

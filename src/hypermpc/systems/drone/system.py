@@ -1,6 +1,7 @@
 """The quadrotor with a rope-suspended payload (the paper's drone table and figure).
 
-Paper settings (appendix tables; reference §4.3–4.7 where they are silent): history 25,
+Paper settings (appendix C and Tables 12–14; the authors' code where they are silent, e.g.
+the history, strides and state weights): history 25,
 horizon 100 samples at 100 Hz, strides 5 / 10, state weights x, y 1, z 10, vx, vy 0.1, vz 1;
 HyperPM 8 control points, GRU 16, 8 features, σ_robust 0.05, batch 128; HD_l GRU 16 + 2×128;
 res one layer of 32 (tanh) adding frame forces; ``hd_l_res`` and ``hyperpm_res`` predict the

@@ -1,4 +1,4 @@
-"""Trajectory tracking with the rope-suspended payload (the paper's drone MPC, reference §4.7)
+"""Trajectory tracking with the rope-suspended payload (the paper's drone MPC, appendix C.4)
 as a task on the generic closed loop.
 
 The references are the test split's recorded positions (attitude upright, velocities 0);
@@ -29,7 +29,8 @@ _UPRIGHT = np.array([1.0, 0.0, 0.0, 0.0])
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """The tracking task and its MPC (reference §4.7; every field in ``docs/drone.md``):
+    """The tracking task and its MPC (appendix C.4, the authors' code where it is silent; every
+    field in ``docs/drone.md``):
     ``n_episodes`` test episodes in split order (``seed`` is not used: the references are
     the data), ``q``/``r`` the MPC's weights, ``q_eval``/``r_eval`` the episode cost's,
     ``success_rmse`` the position RMSE (m) below which an episode counts as tracked."""

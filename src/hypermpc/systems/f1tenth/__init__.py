@@ -1,4 +1,4 @@
-"""F1TENTH car: the real driving logs, their schema and the fixed split (reference §5.6)."""
+"""F1TENTH car: the real driving logs (the paper's appendix D.3), their schema, a fixed split."""
 
 from hypermpc.systems.f1tenth.data import (
     DEFAULT_CSV_RELATIVE,

@@ -1,4 +1,4 @@
-"""The real F1TENTH driving logs: schema, loader, fixed split (data README, reference §5.6).
+"""The real F1TENTH driving logs: schema, loader, fixed split (data README).
 
 The logs (``../shared/data/f1tenth/lab_rss1_test.csv`` next to the repository) are *not*
 part of the package: every function takes the CSV's path, and :func:`find_default_csv` only
@@ -39,11 +39,11 @@ __all__ = [
 SAMPLE_TIME = 0.01
 """Sample period of the logs [s] (100 Hz, data README)."""
 F1TENTH_HISTORY = 50
-"""History length of the paper's car windows [samples] (reference §5.7)."""
+"""History length of the paper's car windows [samples] (the paper's appendix D.3)."""
 F1TENTH_HORIZON = 85
-"""Prediction horizon of the paper's car windows [samples] (reference §5.7)."""
+"""Prediction horizon of the paper's car windows [samples] (the paper's appendix D.3)."""
 F1TENTH_STRIDE = 5
-"""Window stride of the paper's car experiment [samples] (reference §5.7)."""
+"""Window stride of the paper's car experiment [samples] (the paper's appendix D.3)."""
 
 F1TENTH_SPLIT: dict[str, list[str]] = {
     "train": ["2", "21", "37", "60", "77", "85", "96", "111", "132", "141"],
@@ -58,7 +58,7 @@ F1TENTH_RUN_IDS: tuple[str, ...] = ("2", "21", "29", "37", "45", "60", "77", "85
 """The 15 run ids of ``lab_rss1_test.csv``, in file order."""
 
 DEFAULT_CSV_RELATIVE = Path("..") / "shared" / "data" / "f1tenth" / "lab_rss1_test.csv"
-"""Where the logs lie relative to the project's root (SPEC §9)."""
+"""Where the logs lie relative to the project's root (the checkout's ``../shared/data``)."""
 
 _STATES = {"v_x": "v_x", "v_y": "v_y", "r": "r"}
 _CONTROLS = {"omega": "omega_wheels", "delta": "delta"}

@@ -1,6 +1,7 @@
 """The F1TENTH car on the real logs (the paper's car tables): the system declaration.
 
-Paper settings (appendix tables; reference §5.7 for the rest): history 50, horizon 85
+Paper settings (appendix D.3 and Tables 15–18; the authors' code where they are silent, e.g.
+the state weights): history 50, horizon 85
 samples at 100 Hz, stride 5, state weights [v_x, v_y, r] = 1; HyperPM 8 control points,
 GRU 16, 32 features, σ_robust 0.5, n_reg 0.2, Δ_max 0.5; HD GRU 16 + 2×128; res 1×64.
 Besides the paper's seven predictors every preset trains the σ_robust ablation (HyperPM

@@ -41,7 +41,7 @@ def _simulate_episodes(episodes: np.ndarray, tau: np.ndarray, q0: np.ndarray,
             out["backlash"][e, i] = sim.backlash_angle
             out["dbacklash"][e, i] = sim.backlash_velocity
             out["contact"][e, i] = sim.in_contact
-            if i + 1 < n_samples:  # row i's control acts during [t_i, t_{i+1}) (ref §3.2)
+            if i + 1 < n_samples:  # row i's control acts during [t_i, t_{i+1}) (authors' data)
                 obs = sim.step(float(tau[e, i]))
 
 
@@ -66,7 +66,7 @@ def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 1
                       timestep: float = 1e-4, n_control_points: int = 15, u_max: float = 1.0,
                       n_threads: int | None = None, bang_bang_episodes: int = 0,
                       **physics: float) -> dict[str, np.ndarray]:
-    """Simulate episodes under random B-spline torques (reference §3.2, SPEC §6).
+    """Simulate episodes under random B-spline torques (the paper's appendix B.2).
 
     Per episode: ``n_control_points`` control points ~ U(-u_max, u_max) with the first and
     last set to 0, evaluated as a degree-4 clamped B-spline at ``T`` uniform points, times 2,

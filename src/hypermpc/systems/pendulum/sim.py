@@ -1,12 +1,12 @@
 """MuJoCo pendulum with gear backlash: the simulator behind the pendulum experiments.
 
-The model follows reference §3.1 (``pendulum_backlash_sim_mujoco.py``): a motor-side "gear"
+The model follows the authors' ``pendulum_backlash_sim_mujoco.py``: a motor-side "gear"
 body turned by the motor joint, and a child body carrying the link, attached to the gear by
 a hinge whose joint limit of ±``backlash_deg`` is the free play of the gears (MuJoCo's
 suggested way to model backlash). The observation is the absolute link angle and velocity,
 ``q = q_motor + q_backlash`` (0 = hanging down, π = upright).
 
-Deliberate departures from the reference code (SPEC §6):
+Deliberate departures from the authors' simulator:
 
 - The gear decoration (hub and 20 red spheres) is visual only. In the reference it has the
   default density and gives the motor side ≈ 0.053 kg m² of inertia with an off-axis
@@ -17,7 +17,7 @@ Deliberate departures from the reference code (SPEC §6):
   :data:`BACKLASH_SOLIMP`), so the link does not pass the ±15° stop noticeably (the
   reference's soft limit let it reach ≈ 18°).
 - The dataset's initial velocity is ``dq0 ~ U(-10, 10)`` instead of the constant 10 rad/s
-  of the reference's degenerate range (reference §3.2).
+  of the authors' degenerate range (the paper does not state it).
 
 The datasets are generated in :mod:`hypermpc.systems.pendulum.data`.
 """
@@ -48,11 +48,11 @@ __all__ = [
 MOTOR_INERTIA = 0.053
 """Rotor inertia of the motor side (motor + gear) about the hinge, kg m².
 
-The gear *decoration* is massless (SPEC §6), but a geared motor is not: its rotor and gear
+The gear *decoration* is massless (visual only), but a geared motor is not: its rotor and gear
 inertia is what makes the free play last. A massless motor side would cross the 30° of
 play in 2–3 samples (the motor spins up at ``τ / I_m``), so backlash would barely show at
 100 Hz. The default is the motor-side inertia the reference's simulator effectively had
-(≈ 0.053 kg m², reference §3.1, from its gear geoms' default density), placed on the axis,
+(≈ 0.053 kg m², from its gear geoms' default density), placed on the axis,
 i.e. without that model's accidental off-axis centre of mass and its gravity torque. Pass
 ``motor_inertia`` to study other values; it must be large enough for explicit RK4
 (``b·dt / I_m < 2.5``)."""
@@ -65,7 +65,7 @@ BACKLASH_SOLREF = (0.002, 1.0)
 
 MuJoCo's default (0.02 s) lets the gears pass the stop by a few degrees when they meet at
 speed (the reference's data reach ≈ 18° for the ±15° play); 2 ms keeps the overshoot
-within a few %, so the play is the ±15° of SPEC §6."""
+within a few %, so the play is the paper's 30° (±15°)."""
 
 BACKLASH_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 """``solimplimit`` of the backlash stop: impedance close to 1 so that a sustained torque
@@ -73,10 +73,10 @@ presses the gears only ≈ 1e-4 rad past the stop (the steady-state penetration 
 ``1 - d`` times the motor side's unconstrained acceleration ``τ / I_m``)."""
 
 CONTACT_FRACTION = 0.98
-"""The gears are "in contact" when ``|q_backlash| > 0.98 · limit`` (reference §3.1)."""
+"""The gears are "in contact" when ``|q_backlash| > 0.98 · limit`` (the authors' test)."""
 
 DQ0_MAX = 10.0
-"""Dataset initial velocity range ``dq0 ~ U(-DQ0_MAX, DQ0_MAX)``, rad/s (SPEC §6)."""
+"""Dataset initial velocity range ``dq0 ~ U(-DQ0_MAX, DQ0_MAX)``, rad/s (module docstring)."""
 
 _RK4_STABILITY_MARGIN = 2.5
 """Largest accepted ``b·dt / I_m``; RK4's stability limit on the real axis is 2.785."""
@@ -86,8 +86,9 @@ _N_GEAR_SPHERES = 20
 
 
 def _gear_spheres(backlash_deg: float | None) -> str:
-    # Reference §3.1: spheres at angles linspace(β + 0.2, 2π - β - 0.2, 20) rotated by -π/2,
-    # which leaves a gap around the bottom where the link hangs. Visual only (SPEC §6).
+    # As in the authors' simulator: spheres at angles linspace(β + 0.2, 2π - β - 0.2, 20)
+    # rotated by -π/2, which leaves a gap around the bottom where the link hangs. Visual
+    # only (massless).
     beta = math.radians(backlash_deg or 0.0)
     angles = np.linspace(beta + 0.2, 2 * math.pi - beta - 0.2, _N_GEAR_SPHERES) - math.pi / 2
     return "\n".join(
@@ -103,7 +104,7 @@ def build_pendulum_xml(backlash_deg: float | None = 15.0, timestep: float = 1e-4
                        mass: float = 1.0, length: float = 0.5, diameter: float = 0.02,
                        damping: float = 0.05, frictionloss: float = 0.0,
                        motor_inertia: float = MOTOR_INERTIA) -> str:
-    """MJCF text of the pendulum with backlash (reference §3.1, SPEC §6).
+    """MJCF text of the pendulum with backlash (the authors' model, module notes).
 
     Args:
         backlash_deg: free play on each side of the link, degrees (the joint range is
@@ -233,7 +234,7 @@ class PendulumSimulator:
     def reset(self, q: float, dq: float) -> np.ndarray:
         """Put the motor at angle ``q`` (rad) and velocity ``dq`` (rad/s), gears centred.
 
-        The backlash joint and the torque are set to 0 (reference §3.1 ``set_state``), so
+        The backlash joint and the torque are set to 0 (as the authors' ``set_state``), so
         the link starts at the motor angle in the middle of the free play.
 
         Returns:

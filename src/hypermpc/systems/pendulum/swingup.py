@@ -22,7 +22,8 @@ X_REF = np.array([np.pi, 0.0, 0.0])
 
 @dataclass(frozen=True)
 class SwingUpConfig:
-    """The swing-up and its MPC (reference §3.6–3.7; every field in ``docs/pendulum.md``):
+    """The swing-up and its MPC (Sec. 4.2 and appendix B.4; the authors' code where they are
+    silent; every field in ``docs/pendulum.md``):
     ``soft_torque`` None is the paper's hard torque bound, ``backlash_deg`` None a plant
     without backlash, ``terminal_scale`` 10 the paper's (the reference code's: 350).
     ``coarse_nodes`` None: the horizon is ``n_nodes`` intervals of ``dt``; M: the same
@@ -51,6 +52,16 @@ class SwingUpConfig:
     fine_nodes: int = 20
     qp_budget: int | None = None
     qp_cond_n: int | str | None = "auto"
+
+    def __post_init__(self) -> None:
+        if self.coarse_nodes is not None:
+            if self.fine_nodes >= self.coarse_nodes:
+                raise ValueError(f"--fine-nodes {self.fine_nodes} must be less than "
+                                 f"--coarse-nodes {self.coarse_nodes}: the graded grid starts "
+                                 "with --fine-nodes intervals of dt and grows over the rest")
+            if self.coarse_nodes > self.n_nodes:
+                raise ValueError(f"--coarse-nodes {self.coarse_nodes} must not exceed --nodes "
+                                 f"{self.n_nodes}: it puts the same horizon on fewer intervals")
 
     @property
     def intervals(self) -> np.ndarray | float:
@@ -82,7 +93,7 @@ def stage_costs(x: np.ndarray, u: np.ndarray, config: SwingUpConfig) -> np.ndarr
 
 
 def _oracle_theta(theta: np.ndarray, hidden: dict) -> np.ndarray:
-    """The no-backlash model's θ with gr = 0 while the gears are apart (reference §3.6)."""
+    """The no-backlash model's θ, gr = 0 while the gears are apart (the oracle of Sec. 4.2)."""
     if hidden.get("contact", 1.0) < 0.5:
         theta[PENDULUM.parameter_index("gr")] = 0.0
     return theta

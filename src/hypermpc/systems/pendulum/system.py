@@ -1,7 +1,8 @@
 """The pendulum with gear backlash (the paper's Table 1): the system declaration.
 
-Paper settings (appendix tables; reference §2.5 and §3 where they are silent): history 50,
-horizon 250 samples at 100 Hz, 2000 epochs, AdamW 5e-4. Choices: ``docs/pendulum.md``.
+Paper settings (appendix B and Tables 8–11; the authors' code where they are silent, e.g. the
+history): history 50, horizon 250 samples at 100 Hz, 2000 epochs, AdamW 5e-4. Choices:
+``docs/pendulum.md``.
 """
 
 from __future__ import annotations
@@ -167,8 +168,8 @@ PENDULUM_SYSTEM = System(
                "bang_bang_episodes", int, 0))),
     paper={n: {"error": e, "improvement": i} for n, (e, i) in _PAPER_PREDICTION.items()},
     paper_title="Table 1, prediction columns; the EAC ablation table for `hyperpm_eac`",
-    description="MuJoCo pendulum with ±15° of gear backlash (SPEC §6), 10 s episodes under "
-    "random B-spline torques.",
+    description="MuJoCo pendulum with ±15° of gear backlash (30° of play, as in the paper), "
+    "10 s episodes under random B-spline torques.",
     checks=(Check("hyperpm", "<=", 0.8, "const_l", paper=0.760),
             Check("hyperpm", "<", 1.0, "hd_l", paper=0.714)),
     tasks=(SWINGUP,),

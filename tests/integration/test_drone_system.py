@@ -1,48 +1,12 @@
 """The drone system end to end on tiny settings: data, the nominal and residual predictors,
 tracking with every controller and both oracles, results and report."""
 
-import json
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from hypermpc.cli import main
 from hypermpc.experiment import get_system
 from hypermpc.systems.drone.tracking import Tracking, TrackingConfig
-
-
-@pytest.mark.slow
-def test_reproduce_tiny_runs_every_predictor_and_controller(tmp_path):
-    out = tmp_path / "drone"
-    result = CliRunner().invoke(main, ["reproduce", "drone", "--preset", "tiny", "--out",
-                                       str(out)])
-    assert result.exit_code == 0, result.output
-    results = json.loads((out / "results.json").read_text())
-    names = ["const_l", "hd_l", "hyperpm", "hyperpm_eac", "res", "hd_l_res", "hyperpm_res"]
-    assert list(results["prediction"]) == names
-    assert results["prediction"]["const_l"]["improvement_pct"] == 0.0
-    controllers = ["const_l", "hd_l", "hyperpm", "hyperpm_eac", "oracle", "res", "hd_l_res",
-                   "hyperpm_res", "oracle_res"]
-    assert list(results["mpc"]) == controllers
-    for row in results["mpc"].values():
-        assert row["n_episodes"] == 1 and np.isfinite(row["cost_mean"])
-        assert row["position_rmse_median"] >= 0
-    rows = results["prediction_by_base"]
-    assert rows["hyperpm_res"]["base"] == "res" and rows["hyperpm"]["base"] == "const_l"
-    assert rows["res"]["improvement_pct"] == 0.0
-    relative = results["tracking_relative"]
-    assert relative["const_l"]["cost_relative_to_const_l"] == 1.0
-    # the residual runs carry the frozen network and predict only the three forces
-    config = json.loads((out / "runs" / "hyperpm_res" / "config.json").read_text())
-    assert config["predictor"]["residual"]["outputs"] == [7, 8, 9]
-    assert config["init_run"].endswith("res")
-    report = (out / "report.md").read_text()
-    for text in ("0.0176", "Prediction by base model", "docs/drone.md", "`oracle_res`"):
-        assert text in report
-    for png in ("prediction_rollouts.png", "hyperpm_forces.png", "mpc_tracking.png",
-                "mpc_tracking_3d.png", "mpc_hyperpm_parameters.png"):
-        assert (out / "figures" / png).stat().st_size > 10_000
 
 
 def test_the_oracle_holds_the_measured_rope_force_on_the_vehicles_own_mass():

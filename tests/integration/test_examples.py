@@ -13,7 +13,7 @@ from hypermpc.mpc.closed_loop import make_controller, run_episode
 from hypermpc.mpc.solver import Plan
 from hypermpc.systems.pendulum.swingup import SwingUp, SwingUpConfig
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 THETA = np.array([1.05, 0.83, 0.11, 0.001, 1.69])  # a const_l-like fit of the backlash plant
 
 

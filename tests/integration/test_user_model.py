@@ -8,7 +8,6 @@ import textwrap
 
 import numpy as np
 import pandas as pd
-import pytest
 from click.testing import CliRunner
 
 from hypermpc.cli import main
@@ -52,7 +51,6 @@ def _logs(folder, n_episodes=8, n=200, dt=0.01, seed=0):
     return folder
 
 
-@pytest.mark.slow
 def test_a_model_defined_in_a_file_trains_evaluates_and_reloads(tmp_path):
     (tmp_path / "my_model.py").write_text(CART_PY)
     (tmp_path / "logs").mkdir()

@@ -1,64 +1,14 @@
-"""Where the job pool's jobs run: this machine's processes or Ray tasks, same results; seeds."""
+"""Where the job pool's jobs run: this machine's processes; executors as user errors; seeds."""
 
-import json
-import sys
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from pool_jobs import affinity_after
 
 from hypermpc.cli import main
-from hypermpc.experiment import get_system, reproduce
+from hypermpc.experiment import get_system
 from hypermpc.experiment.executors import ExecutorUnavailable, make_executor
-from hypermpc.experiment.jobs import Job, JobPool
-
-
-def _square_sum(seed: int, *parts: float) -> float:
-    """A job with some numerical work whose result depends on its seed and inputs."""
-    x = np.random.default_rng(seed).normal(size=1000)
-    return float(np.sum(x**2)) + sum(parts)
-
-
-def _boom(message: str) -> None:
-    raise ValueError(message)
-
-
-def _jobs() -> list[Job]:
-    return [Job("a", _square_sum, (0,)), Job("b", _square_sum, (1,)),
-            Job("bad", _boom, ("boom",)), Job("after_bad", _square_sum, (2,), after=("bad",)),
-            Job("c", _square_sum, (3, 1.5), after=("a", "b"), resources={"cpus": 1})]
-
-
-def _results(outcomes) -> dict:
-    return {n: (o.result, o.error, o.skipped) for n, o in outcomes.items()}
-
-
-@pytest.fixture(scope="module")
-def ray_executor():
-    ray = pytest.importorskip("ray",
-                              reason="the ray extra is not installed (pip install '.[ray]')")
-    # this test module is not importable in Ray's workers: send its job functions by value
-    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    executor = make_executor("ray", workers=2)
-    # a local instance starts on the first job, not while the data are generated
-    assert not ray.is_initialized()
-    yield executor
-    executor.close()
-
-
-def test_jobs_give_the_same_outcomes_in_processes_in_process_and_on_ray(ray_executor):
-    inline = _results(JobPool(1, log=lambda _: None).run(_jobs()))
-    with JobPool(2, log=lambda _: None) as pool:
-        processes = _results(pool.run(_jobs()))
-    ray_pool = JobPool(log=lambda _: None, executor=ray_executor)
-    assert ray_pool.workers == 2 and "Ray" in ray_pool.describe()
-    on_ray = _results(ray_pool.run(_jobs()))
-    assert ray_pool.describe() == "a local Ray instance (2 CPUs)"  # now the cluster's count
-    assert inline == processes == on_ray
-    # a job that raises is reported by name with its own error; what waits for it is skipped
-    assert on_ray["bad"] == (None, "ValueError: boom", False)
-    assert on_ray["after_bad"] == (None, "skipped: bad failed", True)
-    assert on_ray["c"][0] == pytest.approx(_square_sum(3, 1.5))
 
 
 def test_unknown_executor_and_misplaced_address_are_user_errors():
@@ -91,37 +41,6 @@ def test_ray_without_the_extra_says_how_to_install(monkeypatch):
     with pytest.raises(ExecutorUnavailable, match=r'pip install "hypermpc\[ray\]"'):
         make_executor("ray")
 
-
-@pytest.mark.slow
-def test_a_seed_on_ray_is_the_experiment_the_process_pool_gives(ray_executor, tmp_path):
-    """``--seeds 0`` on Ray: the seed's experiment equals ``--seed 0`` in the process pool
-    (the same prediction numbers, closed loops and checks), and the summary is written."""
-    data = tmp_path / "data"
-    result = CliRunner().invoke(main, ["generate", "pendulum", "--out", str(data),
-                                       "--episodes", "12", "--seed", "1"])
-    assert result.exit_code == 0, result.output
-    system = get_system("pendulum")
-    plain = reproduce(system, "tiny", tmp_path / "plain", data_path=data, seed=0, workers=2,
-                      log=lambda _: None, verbose=False)
-    summary = reproduce(system, "tiny", tmp_path / "seeds", data_path=data, seed=0,
-                        seeds=[0], executor=ray_executor, log=lambda _: None, verbose=False)
-    on_ray = json.loads((tmp_path / "seeds" / "seed_0" / "results.json").read_text())
-    assert not on_ray.get("failed_jobs") and not plain.get("failed_jobs")
-    assert on_ray["prediction"] == plain["prediction"]
-    outcomes = ("cost_mean", "cost_std", "success_rate", "solver_failure_rate",
-                "failed_step_fraction", "n_episodes")  # not the measured times
-    assert list(on_ray["mpc"]) == list(plain["mpc"])
-    for c, row in plain["mpc"].items():
-        assert [on_ray["mpc"][c][k] for k in outcomes] == [row[k] for k in outcomes], c
-    assert [c["met"] for c in on_ray["checks"]] == [c["met"] for c in plain["checks"]]
-    row = summary["prediction"]["hyperpm"]["error_mean"]
-    assert row == {"mean": plain["prediction"]["hyperpm"]["error_mean"], "std": 0.0, "n": 1,
-                   "per_seed": {"0": plain["prediction"]["hyperpm"]["error_mean"]}}
-    assert "Ray" in summary["timing"]["executor"]
-    report = (tmp_path / "seeds" / "report.md").read_text()
-    assert "| `hyperpm` | " in report and "seed 0" in report and "0.447" in report
-    on_disk = json.loads((tmp_path / "seeds" / "results.json").read_text())
-    assert on_disk["seeds"] == [0] and on_disk["prediction"] == summary["prediction"]
 
 
 def _payload(errors: dict, costs: dict, met: list) -> dict:
@@ -170,14 +89,6 @@ def test_training_jobs_ask_ray_for_the_gpus_given_and_the_others_for_none():
     assert executor.task_options("train:x", {})["retry_exceptions"] is False
 
 
-def _affinity_after(seconds: float) -> tuple[int, ...]:
-    import os
-    import time
-
-    time.sleep(seconds)  # both jobs run at once, one per worker
-    return tuple(sorted(os.sched_getaffinity(0)))
-
-
 @pytest.mark.skipif(not hasattr(__import__("os"), "sched_setaffinity")
                     or len(__import__("os").sched_getaffinity(0)) < 2,
                     reason="needs two cores and CPU affinity (Linux)")
@@ -190,7 +101,7 @@ def test_two_process_workers_run_on_a_core_each():
     executor = ProcessExecutor(2)
     assert executor.describe() == "2 processes, one core each"
     try:
-        futures = [executor.submit(_affinity_after, (1.0,), name=f"j{i}", resources={})
+        futures = [executor.submit(affinity_after, (1.0,), name=f"j{i}", resources={})
                    for i in range(2)]
         seen = [f.result()[0] for f in futures]
     finally:
@@ -200,7 +111,7 @@ def test_two_process_workers_run_on_a_core_each():
     unpinned = ProcessExecutor(2, pin=False)
     assert unpinned.describe() == "2 processes"
     try:
-        assert set(unpinned.submit(_affinity_after, (0.0,), name="j", resources={})
+        assert set(unpinned.submit(affinity_after, (0.0,), name="j", resources={})
                    .result()[0]) == cores
     finally:
         unpinned.close()

@@ -1,6 +1,5 @@
 """``reproduce f1tenth``: the load-transfer maths, the σ_robust ablation specs, the CLI."""
 
-import json
 
 import numpy as np
 import pytest
@@ -181,47 +180,3 @@ def test_missing_data_file_is_a_clear_error(tmp_path):
     with pytest.raises(DataError, match="pass --data"):
         reproduce(no_default, "tiny", tmp_path / "out2")
 
-
-@pytest.mark.slow
-def test_reproduce_tiny_writes_results_report_and_figures(tmp_path, f1tenth_csv):
-    CSV, out = f1tenth_csv, tmp_path / "repro"
-    result = CliRunner().invoke(main, ["reproduce", "f1tenth", "--preset", "tiny", "--out",
-                                       str(out), "--data", str(CSV)])
-    assert result.exit_code == 0, result.output
-    results = json.loads((out / "results.json").read_text())
-    assert results["system"] == "f1tenth" and results["preset"] == "tiny"
-    names = ["const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm", "hyperpm_eac"]
-    assert list(results["prediction"]) == names
-    for row in results["prediction"].values():
-        assert {"error_mean", "error_std", "improvement_pct", "n_windows", "rmse"} <= set(row)
-        assert row["n_windows"] == results["settings"]["n_windows_test"] > 0
-    assert results["prediction"]["const_s"]["improvement_pct"] == 0.0
-    assert results["timing"]["total_s"] > results["timing"]["pool_s"] > 0
-    assert set(results["training"]) == set(names) | {"hyperpm_sigma0.05", "hyperpm_sigma0.2"}
-    checks = {(c["subject"], c["op"], c["reference"]): c for c in results["checks"]}
-    assert set(checks) == {("hyperpm", "<=", "const_l"), ("hd_s", ">", "const_s"),
-                           ("hyperpm", "<", "hyperpm_eac")}
-    c = checks[("hyperpm", "<=", "const_l")]
-    pred = results["prediction"]
-    assert c["ratio"] == pytest.approx(pred["hyperpm"]["error_mean"]
-                                       / pred["const_l"]["error_mean"])
-    assert c["met"] == (c["ratio"] <= 0.85) and c["paper"] == 0.695
-    assert set(results["eac_ablation"]) == {"hyperpm", "hyperpm_eac", "hd_l"}
-    sigma = results["sigma_ablation"]
-    assert set(sigma) == {"0.05", "0.2", "0.5"} and sigma["0.5"]["run"] == "hyperpm"
-    for row in sigma.values():
-        assert row["final_train_loss"] > 0 and row["best_val_error"] > 0
-        assert row["train_error_noise_free"] > 0
-    load = results["load_transfer"]["hyperpm"]
-    assert {"h_cg_m", "h_cg_plausible", "pearson", "pearson_by_lead", "l_r_const_l",
-            "f_zf_const_l"} <= set(load)
-    assert len(load["pearson_by_lead"]) == results["settings"]["horizon"]
-    assert load["f_zf_const_l"] == pytest.approx(front_normal_force(load["l_r_const_l"]))
-    report = (out / "report.md").read_text()
-    for text in ("0.0123", "0.01168", "σ_robust", "h_cg", "Pearson", "Why our numbers differ",
-                 "docs/f1tenth.md"):
-        assert text in report
-    for png in ("prediction_rollouts.png", "hyperpm_l_r.png", "load_transfer.png",
-                "learning_curves.png", "sigma_ablation.png"):
-        assert (out / "figures" / png).stat().st_size > 10_000
-    assert (out / "runs" / "hyperpm_sigma0.05" / "best.eqx").exists()

@@ -119,3 +119,21 @@ def test_predictor_parameters_sample_a_non_uniform_grid_at_its_interval_midpoint
     assert_close(seen["times"], (np.arange(3) + 0.5) * 0.02, rtol=0, atol=0)  # as one step
     with pytest.raises(ValueError, match="interval lengths"):
         PredictorParameters(constant, n_nodes=3, dt=np.ones(2), sample_time=0.01, horizon=20)
+
+
+def test_a_predictors_theta_outside_the_declared_range_is_solved_with_and_flagged():
+    # HyperDynamics adds an unbounded output to θ_base (the paper's definition), so it can
+    # predict a negative Coulomb friction: the controller solves with it and says so, while
+    # the same θ passed to the solver directly is a caller's mistake.
+    mpc, source = _controller()
+    x = np.array([0.3, 0.0, 0.0])
+    mpc.reset(x[:2])
+    plan, info = mpc.step(x, X_REF)
+    assert not info.theta_out_of_range
+    negative = np.tile(PENDULUM.nominal * np.array([1.0, 1, 1, -2.0, 1]), (12, 1))
+    mpc.parameters = lambda *args: negative
+    plan, info = mpc.step(x, X_REF)
+    assert info.status.success and info.theta_out_of_range
+    with pytest.raises(ValueError, match="parameter 'f' of model 'pendulum_mpc' is declared "
+                                         "positive, got -0.002 at stage 0"):
+        mpc.solver.solve(x, negative, X_REF)

@@ -15,12 +15,8 @@ def runner():
 
 
 @pytest.fixture(scope="module")
-def data_dir(tmp_path_factory, runner):
-    out = tmp_path_factory.mktemp("cli") / "data"
-    result = runner.invoke(main, ["generate", "pendulum", "--out", str(out), "--episodes", "12",
-                                  "--seed", "1"])
-    assert result.exit_code == 0, result.output
-    return out
+def data_dir(pendulum_data):
+    return pendulum_data
 
 
 def test_generate_appends_bang_bang_episodes(runner, tmp_path):
@@ -91,39 +87,6 @@ def test_evaluate_rejects_a_directory_that_is_not_a_run(runner, data_dir, tmp_pa
     assert result.exit_code == 2
     assert "config.json" in result.output and "hypermpc train" in result.output
 
-
-def test_reproduce_tiny_writes_results_report_and_figures(runner, data_dir, tmp_path):
-    out = tmp_path / "repro"
-    result = runner.invoke(main, ["reproduce", "pendulum", "--preset", "tiny", "--out", str(out),
-                                  "--data", str(data_dir)])
-    assert result.exit_code == 0, result.output
-    results = json.loads((out / "results.json").read_text())
-    assert results["system"] == "pendulum" and results["preset"] == "tiny"
-    names = ["const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm", "hyperpm_eac"]
-    assert list(results["prediction"]) == names
-    for row in results["prediction"].values():
-        assert {"error_mean", "error_std", "improvement_pct", "n_windows"} <= set(row)
-    assert results["prediction"]["const_s"]["improvement_pct"] == 0.0
-    assert results["timing"]["total_s"] > 0
-    report = (out / "report.md").read_text()
-    assert "0.447" in report and "`hyperpm`" in report  # the paper's number beside ours
-    for png in ("prediction_rollouts.png", "hyperpm_parameters.png", "mpc_swingup.png",
-                "mpc_hyperpm_parameters.png"):
-        assert (out / "figures" / png).stat().st_size > 10_000
-    mpc = results["mpc"]
-    assert list(mpc) == ["const_s", "const_l", "hd_s", "hd_l", "hyperpm", "hyperpm_eac",
-                         "oracle"]
-    keys = {"cost_mean", "cost_std", "success_rate", "solver_failure_rate", "solve_ms_median",
-            "solve_ms_p95", "inference_ms_median", "n_episodes"}
-    for row in mpc.values():
-        assert keys <= set(row) and row["n_episodes"] == 2
-        assert 0.0 <= row["success_rate"] <= 1.0 and row["cost_mean"] > 0
-        assert row["solver_builds"] == 1  # built once per controller, not per step
-    assert "Swing-up MPC" in report and "34.98 ± 7.21" in report
-    checks = {(c["section"], c["subject"], c["metric"]) for c in results["checks"]}
-    assert ("prediction", "hyperpm", "error_mean") in checks
-    assert ("mpc", "const_s", "success_rate") in checks
-    assert all(isinstance(c["met"], bool) for c in results["checks"])
 
 
 def test_control_runs_a_trained_predictor_in_closed_loop(runner, data_dir, tmp_path):

@@ -1,0 +1,66 @@
+"""The experiment engine end to end on a toy system that runs in seconds: a user's system
+file, named on the command line, through ``reproduce`` (data, every predictor, the closed
+loop with an oracle, checks, report, figures), seeds and reuse."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+from click.testing import CliRunner
+
+from hypermpc.cli import main
+
+TOY = f"{Path(__file__).resolve().parent.parent / 'toy_system.py'}:TOY"
+PREDICTORS = ["const_l", "const_s", "hd_s", "hd_l", "res", "hyperpm", "hyperpm_eac"]
+
+
+def _reproduce(out, *extra):
+    result = CliRunner().invoke(main, ["reproduce", TOY, "--preset", "tiny", "--out", str(out),
+                                       *extra])
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+def test_a_toy_system_runs_the_whole_experiment_and_reuses_its_runs(tmp_path):
+    out = tmp_path / "toy"
+    _reproduce(out)
+    results = json.loads((out / "results.json").read_text())
+    assert results["system"] == "toy" and results["preset"] == "tiny"
+    # the default system's table order; improvements against the declared reference
+    assert sorted(results["prediction"]) == sorted(PREDICTORS)
+    assert results["prediction"]["const_s"]["improvement_pct"] == 0.0
+    for row in results["prediction"].values():
+        assert row["n_windows"] == results["settings"]["n_windows_test"] > 0
+        assert np.isfinite(row["error_mean"]) and set(row["rmse"]) == {"p", "v"}
+    assert list(results["mpc"]) == ["const_l", "hyperpm", "oracle"]
+    for row in results["mpc"].values():
+        assert row["n_episodes"] == 2 and 0.0 <= row["success_rate"] <= 1.0
+        assert row["cost_mean"] > 0 and row["solver_builds"] == 1
+    [check] = results["checks"]
+    assert check["subject"] == "hyperpm" and isinstance(check["met"], bool)
+    assert results["settings"]["n_episodes"] == 12
+    assert set(results["training"]) == set(PREDICTORS)
+    report = (out / "report.md").read_text()
+    assert "# A cart whose load comes and goes (tiny preset)" in report
+    assert "## Hold a position" in report
+    for figure in results["figures"]:
+        assert (out / figure).stat().st_size > 5_000
+    assert "figures/learning_curves.png" in results["figures"]
+    # a second run keeps every completed run of the same configuration and data
+    output = _reproduce(out, "--reuse-runs")
+    assert output.count("completed (reused)") == len(PREDICTORS)
+    again = json.loads((out / "results.json").read_text())
+    assert again["prediction"] == results["prediction"]
+
+
+def test_seeds_give_mean_and_std_across_training_seeds(tmp_path):
+    out = tmp_path / "seeds"
+    _reproduce(out, "--seeds", "0,1")
+    summary = json.loads((out / "results.json").read_text())
+    assert summary["seeds"] == [0, 1]
+    row = summary["prediction"]["hyperpm"]["error_mean"]
+    per_seed = [json.loads((out / f"seed_{s}" / "results.json").read_text())["prediction"]
+                ["hyperpm"]["error_mean"] for s in (0, 1)]
+    assert row["per_seed"] == {"0": per_seed[0], "1": per_seed[1]}
+    assert row["mean"] == np.mean(per_seed) and row["std"] == np.std(per_seed)
+    assert set(summary["mpc"]) == {"const_l", "hyperpm", "oracle"}
