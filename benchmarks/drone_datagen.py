@@ -39,7 +39,7 @@ def run(n_episodes: int = 24, seed: int = 0) -> dict:
     """Measure the generator and the bare loop in one run.
 
     Returns:
-        ``drone_datagen_sim_s_per_wall_s``, ``bare_mj_step_sim_s_per_wall_s`` (mean of one
+        ``drone_datagen_sim_s_per_wall_s``, ``drone_bare_mj_step_sim_s_per_wall_s`` (mean of one
         run before and one after the generator), their ratio, the wall time, the projected
         wall time of 300 episodes, the rope's largest stretch, the redrawn episodes and the
         settings used.
@@ -56,7 +56,7 @@ def run(n_episodes: int = 24, seed: int = 0) -> dict:
     distance = np.linalg.norm(data["payload_position"] - data["states"][..., :3], axis=-1)
     return {
         "drone_datagen_sim_s_per_wall_s": round(datagen, 2),
-        "bare_mj_step_sim_s_per_wall_s": round(bare, 2),
+        "drone_bare_mj_step_sim_s_per_wall_s": round(bare, 2),
         "drone_datagen_speedup_vs_bare_mj_step": round(datagen / bare, 3),
         "drone_datagen_wall_s": round(wall, 2),
         "drone_datagen_300_episodes_wall_s": round(300 * EPISODE_S / datagen, 1),
@@ -64,9 +64,9 @@ def run(n_episodes: int = 24, seed: int = 0) -> dict:
         "altitude_range_m": [float(data["states"][..., 2].min()),
                              float(data["states"][..., 2].max())],
         "episodes_redrawn": int(np.count_nonzero(data["redraws"])),
-        "n_threads": n_threads,
-        "n_episodes": n_episodes,
-        "timestep_s": TIMESTEP,
+        "drone_datagen_n_threads": n_threads,
+        "drone_datagen_n_episodes": n_episodes,
+        "drone_timestep_s": TIMESTEP,
         "mujoco_version": mujoco.__version__,
     }
 

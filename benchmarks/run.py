@@ -1,16 +1,24 @@
 """Run every benchmark; the last printed line is one JSON object with all figures.
 
-Usage: ``python benchmarks/run.py`` from the repository root (or anywhere).
+Usage: ``python benchmarks/run.py [--json FILE]`` from the repository root (or anywhere).
+``--json`` also writes the figures with the machine, the versions, the commit and the date
+(``benchmarks/results.json`` is that file, committed; ``python tools/results.py render``
+renders the table of ``benchmarks/README.md`` from it).
 """
 
 from __future__ import annotations
 
+import argparse
+import datetime
 import json
+import os
 import platform
+import subprocess
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 
 import datagen  # noqa: E402
 import drone_datagen  # noqa: E402
@@ -20,16 +28,40 @@ import mpc  # noqa: E402
 import swingup_mpc  # noqa: E402
 import train_step  # noqa: E402
 
+from hypermpc._env import environment  # noqa: E402
 
-def main() -> dict:
+MODULES = (("train_step", train_step), ("inference", inference), ("datagen", datagen),
+           ("mpc", mpc), ("swingup_mpc", swingup_mpc), ("drone_datagen", drone_datagen),
+           ("drone_mpc", drone_mpc))
+
+
+def _commit() -> str | None:
+    try:
+        return subprocess.run(["git", "-C", str(HERE), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = parser.parse_args(argv)
     results = {"machine": platform.processor() or platform.machine()}
-    for name, module in (("train_step", train_step), ("inference", inference),
-                         ("datagen", datagen), ("mpc", mpc), ("swingup_mpc", swingup_mpc),
-                         ("drone_datagen", drone_datagen), ("drone_mpc", drone_mpc)):
+    for name, module in MODULES:
         figures = module.run()
         print(f"{name}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                       for k, v in figures.items()), flush=True)
+        clashes = [k for k in figures if k in results and results[k] != figures[k]]
+        if clashes:  # one name, two figures: the table would show the later one for both
+            raise RuntimeError(f"benchmarks/{name}.py reports {clashes}, which an earlier "
+                               "benchmark reports with another value: give them distinct names")
         results.update(figures)
+    if args.json is not None:
+        args.json.write_text(json.dumps({
+            "figures": results, "environment": environment(), "cpu_count": os.cpu_count(),
+            "commit": _commit(),
+            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d")}, indent=1) + "\n")
     print(json.dumps(results))
     return results
 

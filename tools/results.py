@@ -1,0 +1,327 @@
+"""The committed results and the tables rendered from them.
+
+Every measured number in README.md, docs/ and benchmarks/README.md comes from a committed
+results file: ``results/<system>-quick.json`` (a ``reproduce <system> --preset quick``
+run's ``results.json`` with where it came from) and ``benchmarks/results.json`` (the
+output of ``benchmarks/run.py --json``). The markdown holds marked blocks::
+
+    <!-- render: pendulum.prediction -->
+    ...generated, do not edit...
+    <!-- /render -->
+
+and this script rewrites each block from the files. ``tests/test_docs.py`` fails when a
+committed block differs from what the results give.
+
+Usage (from the repository root)::
+
+    python tools/results.py record pendulum runs/quick --wall-s 1300 --command "..."
+    python tools/results.py render            # rewrite the blocks
+    python tools/results.py render --check    # exit 1 and list the stale blocks
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import re
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCUMENTS = ("README.md", "docs/pendulum.md", "docs/drone.md", "docs/f1tenth.md",
+             "benchmarks/README.md")
+BLOCK = re.compile(r"(<!-- render: (?P<name>[\w.-]+) -->\n)(?P<body>.*?)(<!-- /render -->)",
+                   re.S)
+SYSTEMS = ("pendulum", "drone", "f1tenth")
+
+
+class RenderError(RuntimeError):
+    """A block names a table that does not exist, or its results file is missing."""
+
+
+# --- the results files --------------------------------------------------------------------
+
+def results_path(root: Path, system: str) -> Path:
+    return root / "results" / f"{system}-quick.json"
+
+
+def load_results(root: Path, system: str) -> dict:
+    path = results_path(root, system)
+    if not path.exists():
+        raise RenderError(f"{path} is missing: run `hypermpc reproduce {system} --preset quick "
+                          f"--out DIR` and `python tools/results.py record {system} DIR`")
+    return json.loads(path.read_text())
+
+
+def _git(root: Path, *args: str) -> str:
+    return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def record(root: Path, system: str, run_dir: Path, wall_s: float | None, command: str,
+           checkout: Path | None = None) -> Path:
+    """Copy ``run_dir/results.json`` to ``root/results/<system>-quick.json`` with its
+    provenance: the commit of ``checkout`` (the clone the run was made from; default
+    ``root``), whether it had local changes, the command and its wall time (installation
+    included, if given)."""
+    checkout = root if checkout is None else checkout
+    payload = json.loads((run_dir / "results.json").read_text())
+    if payload.get("system") != system or payload.get("preset") != "quick":
+        raise RenderError(f"{run_dir}/results.json is a {payload.get('preset')} run of "
+                          f"{payload.get('system')}, not a quick run of {system}")
+    for key in [k for k in payload if k.endswith("_episodes")]:
+        payload.pop(key)  # per-episode records: in the run folder, not needed for the tables
+    payload["provenance"] = {
+        "commit": _git(checkout, "rev-parse", "HEAD"),
+        "local_changes": bool(_git(checkout, "status", "--porcelain", "--untracked-files=no")),
+        "recorded": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
+        "command": command, "wall_s": wall_s}
+    out = results_path(root, system)
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(payload, indent=1, sort_keys=False) + "\n")
+    return out
+
+
+# --- tables -------------------------------------------------------------------------------
+
+def _f(value, spec: str = ".4g") -> str:
+    return "—" if value is None else format(value, spec)
+
+
+def _pct(value) -> str:
+    return "—" if value is None else f"{100 * value:.0f} %"
+
+
+def _system(name: str):
+    from hypermpc.experiment import get_system
+    return get_system(name)
+
+
+def _prediction(system_name: str, root: Path) -> str:
+    system, results = _system(system_name), load_results(root, system_name)
+    reference = system.reference
+    lines = ["| model | error (ours) | median | improvement vs `" + reference + "` | "
+             "error (paper) | improvement (paper) |", "|---|---|---|---|---|---|"]
+    for name, m in results["prediction"].items():
+        paper = system.paper.get(name, {})
+        best = " **" if name == "hyperpm" else " "
+        lines.append(f"| `{name}` |{best}{m['error_mean']:.4g} ± {m['error_std']:.3g}"
+                     f"{'**' if name == 'hyperpm' else ''} | {_f(m.get('error_median'), '.3g')}"
+                     f" | {_f(m['improvement_pct'], '.1f')} % | {_f(paper.get('error'))} | "
+                     + (f"{paper['improvement']:.1f} %" if paper.get("improvement") is not None
+                        else "—") + " |")
+    first = next(iter(results["prediction"].values()))
+    return "\n".join(lines) + (f"\n\n{first['n_windows']} test windows; mean ± std over "
+                               "windows.")
+
+
+def _drone_prediction(root: Path) -> str:
+    results = load_results(root, "drone")
+    by_base, pred = results["prediction_by_base"], results["prediction"]
+    lines = ["| base model | model | error (ours) | median | improvement vs the base's "
+             "`const_l` | error (paper) | improvement (paper) |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in by_base.items():
+        base = "nominal" if r["base"] == "const_l" else "residual"
+        paper_imp = r["paper_improvement_pct"]
+        improvement = "—" if r["base"] == name else f"{r['improvement_pct']:.1f} %"
+        paper_text = "—" if paper_imp is None or r["base"] == name else f"{paper_imp:.1f} %"
+        lines.append(f"| {base} | `{name}` | {r['error']:.4g} ± "
+                     f"{pred[name]['error_std']:.3g} | {_f(pred[name].get('error_median'), '.3g')}"
+                     f" | {improvement} | {_f(r['paper_error'])} | {paper_text} |")
+    first = next(iter(pred.values()))
+    return "\n".join(lines) + (f"\n\n{first['n_windows']} test windows; the residual model's "
+                               "`const_l` is `res`.")
+
+
+def _swingup(root: Path) -> str:
+    system, results = _system("pendulum"), load_results(root, "pendulum")
+    task = system.task("swingup")
+    mpc = results["mpc"]
+    lines = ["| controller | cost | success | episodes with a failed solve | paper: cost, "
+             "success, failures |", "|---|---|---|---|---|"]
+    for name, m in mpc.items():
+        p = task.paper.get(name)
+        paper = "—" if not p else f"{p['cost']}, {_pct(p['success'])}, {_pct(p['failures'])}"
+        lines.append(f"| `{name}` | {m['cost_mean']:.2f} ± {m['cost_std']:.2f} | "
+                     f"{_pct(m['success_rate'])} | {_pct(m['solver_failure_rate'])} | {paper} |")
+    settings = results["mpc_settings"]
+    n = next(iter(mpc.values()))["n_episodes"]
+    return "\n".join(lines) + (f"\n\n{n} episodes of {settings['episode_s']:g} s from the same "
+                               f"initial states for every controller; N = "
+                               f"{settings['n_nodes']} stage-wise parameters.")
+
+
+def _tracking(root: Path) -> str:
+    results = load_results(root, "drone")
+    mpc, rel = results["mpc"], results.get("tracking_relative", {})
+    lines = ["| controller | cost | cost / `const_l`'s | position RMSE (median) [m] | "
+             "episodes with a failed solve |", "|---|---|---|---|---|"]
+    for name, m in mpc.items():
+        r = rel.get(name, {})
+        lines.append(f"| `{name}` | {m['cost_mean']:.0f} ± {m['cost_std']:.0f} | "
+                     f"{_f(r.get('cost_relative_to_const_l'), '.3f')} | "
+                     f"{_f(r.get('position_rmse_median'), '.3f')} | "
+                     f"{_pct(m['solver_failure_rate'])} |")
+    n = next(iter(mpc.values()))["n_episodes"]
+    return "\n".join(lines) + (f"\n\n{n} recorded test paths; the paper's figure has "
+                               "`hyperpm` at about 0.91 of `const_l`'s cost.")
+
+
+def _checks(system_name: str, root: Path) -> str:
+    from hypermpc.experiment.checks import render_checks
+    return "\n".join(render_checks(load_results(root, system_name)["checks"]))
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.0f}"
+
+
+def _quickstart_time(root: Path) -> str:
+    results = load_results(root, "pendulum")
+    wall = results["provenance"].get("wall_s") or results["timing"]["total_s"]
+    return (f"(measured: {_minutes(wall)} min on the project's 2-core machine, installation "
+            "included; a busier machine takes longer)")
+
+
+def _environment(system_name: str, root: Path) -> str:
+    env = load_results(root, system_name)["environment"]
+    p = env["packages"]
+    return (f"Measured with Python {env['python']}, JAX {p.get('jax')}, MuJoCo "
+            f"{p.get('mujoco')} and CasADi {p.get('casadi')} on {env['machine']} "
+            f"(`results/{system_name}-quick.json`).")
+
+
+def _time(system_name: str, root: Path) -> str:
+    results = load_results(root, system_name)
+    wall = results["provenance"].get("wall_s")
+    total = results["timing"]["total_s"]
+    text = f"`reproduce` took {_minutes(total)} min"
+    if wall:
+        text += f" ({_minutes(wall)} min with the installation in a fresh environment)"
+    return text + " on the project's 2-core machine."
+
+
+BENCHMARKS = (
+    # key, what, target
+    ("train_step_ms", "pendulum HyperPM training step (batch 128 × 250 steps), ms", "≤ 5"),
+    ("train_step_speedup_vs_per_call", "the same, one epoch per call vs one call per step",
+     "≥ 2.5"),
+    ("train_step_roofline_fraction", "the step's FLOP rate / a float32 matmul's, same run", ""),
+    ("drone_train_step_hyperpm_ms", "drone HyperPM training step (batch 128 × 100 steps), ms",
+     ""),
+    ("drone_train_step_res_ms", "drone `res` training step, ms", ""),
+    ("drone_train_step_hyperpm_res_ms", "drone `hyperpm_res` training step, ms", ""),
+    ("drone_train_step_hyperpm_res_over_res", "`hyperpm_res` / `res` step time, same run",
+     "≤ 1.5"),
+    ("hyperpm_inference_ms", "HyperPM inference, one sample → 250 × 5 θ, ms", "≤ 0.04"),
+    ("datagen_speedup_vs_bare_mj_step", "pendulum data generation vs a bare `mj_step` loop",
+     "≥ 1.5"),
+    ("mpc_step_ms_n80", "pendulum MPC step, N = 80, stage-wise θ, ms", "≤ 2"),
+    ("stagewise_over_const_ratio", "stage-wise / constant θ, N = 80", "≤ 1.1"),
+    ("ipopt_over_realtime_ratio", "IPOPT / real-time iteration, N = 80", "≥ 5"),
+    ("hyperpm_mpc_total_ms_n350", "HyperMPC step (inference + solve), swing-up N = 350, ms",
+     "< 10"),
+    ("swingup_mpc_step_p95_ms", "swing-up MPC step p95, ms", "< 10"),
+    ("drone_mpc_step_ms_n160", "drone MPC step, N = 160, ms", "≤ 6"),
+    ("drone_mpc_step_p95_ms_n160", "drone MPC step p95, N = 160, ms", "≤ 10"),
+    ("drone_hyperpm_mpc_total_ms_n160", "drone HyperMPC step (inference + solve), ms", "< 10"),
+)
+
+
+def _benchmarks(root: Path) -> str:
+    path = root / "benchmarks" / "results.json"
+    if not path.exists():
+        raise RenderError(f"{path} is missing: run `python benchmarks/run.py --json {path}`")
+    data = json.loads(path.read_text())
+    figures = data["figures"]
+    lines = ["| figure | what | measured | target |", "|---|---|---|---|"]
+    for key, what, target in BENCHMARKS:
+        if key in figures:
+            lines.append(f"| `{key}` | {what} | {figures[key]:.3g} | {target or '—'} |")
+    env = data["environment"]
+    return "\n".join(lines) + (
+        f"\n\nOne run of `python benchmarks/run.py --json benchmarks/results.json` on "
+        f"{env['machine']} ({data.get('cpu_count', '?')} cores), Python {env['python']}, JAX "
+        f"{env['packages'].get('jax')}, CasADi {env['packages'].get('casadi')}, MuJoCo "
+        f"{env['packages'].get('mujoco')}; every figure of that run is in the file.")
+
+
+def tables(root: Path) -> dict[str, Callable[[], str]]:
+    """Block name -> function giving its markdown."""
+    out = {f"{s}.prediction": (lambda s=s: _prediction(s, root)) for s in ("pendulum",
+                                                                           "f1tenth")}
+    out["drone.prediction"] = lambda: _drone_prediction(root)
+    out["pendulum.swingup"] = lambda: _swingup(root)
+    out["drone.tracking"] = lambda: _tracking(root)
+    out["quickstart.time"] = lambda: _quickstart_time(root)
+    out["benchmarks.table"] = lambda: _benchmarks(root)
+    for s in SYSTEMS:
+        out[f"{s}.checks"] = lambda s=s: _checks(s, root)
+        out[f"{s}.environment"] = lambda s=s: _environment(s, root)
+        out[f"{s}.time"] = lambda s=s: _time(s, root)
+    return out
+
+
+def render_text(text: str, root: Path) -> str:
+    """``text`` with every block rewritten from the results under ``root``."""
+    known = tables(root)
+
+    def one(match: re.Match) -> str:
+        name = match.group("name")
+        if name not in known:
+            raise RenderError(f"unknown block {name!r}; known: {sorted(known)}")
+        return f"{match.group(1)}{known[name]()}\n{match.group(4)}"
+
+    return BLOCK.sub(one, text)
+
+
+def render(root: Path = ROOT, check: bool = False) -> list[str]:
+    """Rewrite (or with ``check`` only compare) the documents; returns the stale ones."""
+    stale = []
+    for name in DOCUMENTS:
+        path = root / name
+        if not path.exists():
+            continue
+        text = path.read_text()
+        new = render_text(text, root)
+        if new != text:
+            stale.append(name)
+            if not check:
+                path.write_text(new)
+    return stale
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description="Committed results and rendered tables.")
+    sub = parser.add_subparsers(dest="action", required=True)
+    rec = sub.add_parser("record", help="copy a quick run's results.json into results/")
+    rec.add_argument("system", choices=SYSTEMS)
+    rec.add_argument("run_dir", type=Path)
+    rec.add_argument("--wall-s", type=float, default=None,
+                     help="wall time of the whole command, installation included, s")
+    rec.add_argument("--command", default="", help="the command that produced the run")
+    rec.add_argument("--checkout", type=Path, default=None,
+                     help="the clone the run was made from (default: this repository)")
+    ren = sub.add_parser("render", help="rewrite the rendered blocks of the documents")
+    ren.add_argument("--check", action="store_true", help="only report stale blocks")
+    args = parser.parse_args(argv)
+    try:
+        if args.action == "record":
+            print(record(ROOT, args.system, args.run_dir, args.wall_s, args.command,
+                         args.checkout))
+            return 0
+        stale = render(ROOT, check=args.check)
+    except RenderError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if stale:
+        print(("stale: " if args.check else "rendered: ") + ", ".join(stale))
+    return 1 if stale and args.check else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
