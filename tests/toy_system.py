@@ -17,6 +17,7 @@ import numpy as np
 
 from hypermpc.data import DatasetSchema, Episode, save_dataset
 from hypermpc.experiment import Check, ClosedLoop, DataSource, Oracle, Preset, System
+from hypermpc.experiment.anticipation import Anticipation, anticipation_section
 from hypermpc.experiment.defaults import default_predictors
 from hypermpc.models import DynamicsModel, Parameter, Variable
 from hypermpc.mpc import OCP
@@ -155,6 +156,13 @@ TINY = Preset("tiny", train=TrainConfig(epochs=2, steps_per_epoch=3, lr=2e-3),
               predictors=tuple(replace(s, batch_size=16) for s in default_predictors(CART)),
               n_episodes=12, **_WINDOWS)
 
+def _true_mass(windows, dt):
+    """``[W, H, P]`` the plant's mass over each window's horizon (NaN for the drag)."""
+    theta = np.full(windows.states.shape[:2] + (CART.n_params,), np.nan)
+    theta[..., 0] = windows.extras["mass"]
+    return theta
+
+
 TOY = System(
     name="toy", title="A cart whose load comes and goes", model=CART, state_weights=(1.0, 1.0),
     presets={"tiny": TINY}, data=DataSource(generate=generate_toy_data),
@@ -163,4 +171,5 @@ TOY = System(
                       settings={"tiny": HoldConfig()},
                       controllers=("const_l", "hyperpm", "oracle"),
                       oracles=(Oracle("oracle", "const_l"),)),),
+    sections=(anticipation_section(Anticipation(_true_mass, (("mass", ("m",)),))),),
     description="A point mass whose load switches every second; NumPy simulation.")

@@ -171,6 +171,16 @@ def _tracking(root: Path) -> str:
                                "`hyperpm` at about 0.91 of `const_l`'s cost.")
 
 
+def _section(system_name: str, key: str, root: Path) -> str:
+    """A system's own report section (its declaration renders it), from the results."""
+    system, results = _system(system_name), load_results(root, system_name)
+    if key not in results:
+        raise RenderError(f"results/{system_name}-quick.json has no {key!r} section: record a "
+                          "run of a version that writes it")
+    section = next(x for x in system.sections if x.key == key)
+    return "\n".join(section.render(results[key], results))
+
+
 def _checks(system_name: str, root: Path) -> str:
     from hypermpc.experiment.checks import render_checks
     return "\n".join(render_checks(load_results(root, system_name)["checks"]))
@@ -260,6 +270,8 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
     out["quickstart.time"] = lambda: _quickstart_time(root)
     out["benchmarks.table"] = lambda: _benchmarks(root)
     for s in SYSTEMS:
+        for section in _system(s).sections:
+            out[f"{s}.section.{section.key}"] = lambda s=s, k=section.key: _section(s, k, root)
         out[f"{s}.checks"] = lambda s=s: _checks(s, root)
         out[f"{s}.environment"] = lambda s=s: _environment(s, root)
         out[f"{s}.time"] = lambda s=s: _time(s, root)

@@ -36,6 +36,14 @@ def test_a_toy_system_runs_the_whole_experiment_and_reuses_its_runs(tmp_path):
     for row in results["mpc"].values():
         assert row["n_episodes"] == 2 and 0.0 <= row["success_rate"] <= 1.0
         assert row["cost_mean"] > 0 and row["solver_builds"] == 1
+    # every predictor's mass over the horizon against the plant's, and the held truth's
+    anticipation = results["anticipation"]
+    assert set(anticipation) == set(PREDICTORS) | {"truth_held"}
+    for row in anticipation.values():
+        assert row["windows"] == results["settings"]["n_windows_test"]
+        assert len(row["r2_mass_by_step"]) == results["settings"]["horizon"]
+    assert anticipation["truth_held"]["r2_mass_by_step"][0] == 1.0
+    assert "## Anticipation" in (out / "report.md").read_text()
     [check] = results["checks"]
     assert check["subject"] == "hyperpm" and isinstance(check["met"], bool)
     assert results["settings"]["n_episodes"] == 12
@@ -64,3 +72,5 @@ def test_seeds_give_mean_and_std_across_training_seeds(tmp_path):
     assert row["per_seed"] == {"0": per_seed[0], "1": per_seed[1]}
     assert row["mean"] == np.mean(per_seed) and row["std"] == np.std(per_seed)
     assert set(summary["mpc"]) == {"const_l", "hyperpm", "oracle"}
+    r2 = summary["anticipation"]["hyperpm"]["r2_mass"]  # a section's numbers across seeds too
+    assert r2["n"] == 2 and r2["mean"] == np.mean(list(r2["per_seed"].values()))

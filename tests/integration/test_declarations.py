@@ -46,7 +46,8 @@ def test_every_preset_builds_every_predictor(name):
             if spec.residual is not None:  # on top of the preset's trained `res`
                 theta = np.asarray(res.theta_const)
             predictor = build_predictor(spec, model, norm, horizon=preset.horizon,
-                                        theta_init=theta, key=jax.random.PRNGKey(0))
+                                        theta_init=theta, key=jax.random.PRNGKey(0),
+                                        sample_time=0.01)
             assert predictor.model.nx == model.nx, (preset.name, spec.name)
             if spec.name == "res":
                 res = predictor

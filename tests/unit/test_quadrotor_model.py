@@ -1,6 +1,7 @@
 """The quadrotor model (one definition for JAX and CasADi) and the predictors on it: additive
 forces, parameters fitted but not varied, HyperPM on top of a trained residual model."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -15,9 +16,11 @@ from hypermpc.predictors import (
     HistoryNormaliser,
     HyperDynamicsConfig,
     HyperPMConfig,
+    ObserverConfig,
     PredictorSpec,
     ResidualConfig,
     build_predictor,
+    trainable_filter,
 )
 
 HOVER = np.array([0, 0, 2.0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0])
@@ -162,3 +165,52 @@ def test_history_features_leave_the_position_out():
     a = normaliser(jnp.asarray(states), jnp.ones((5, 4)))
     b = normaliser(jnp.zeros((5, 13)), jnp.ones((5, 4)))
     assert_close(a, b, rtol=0)
+
+
+def _flight(theta, steps=25, dt=0.01, seed=3):
+    """RK4 at ``dt`` with 10 substeps from a tilted, moving state under varying thrusts."""
+    rng = np.random.default_rng(seed)
+    f = jax.jit(lambda x, u: QUADROTOR.f_jax(x, u, jnp.asarray(theta)))
+    x = np.zeros(13)
+    x[2], x[3:7], x[7:10] = 3.0, np.array([0.99, 0.05, -0.08, 0.02]), [0.5, -0.3, 0.2]
+    x[3:7] /= np.linalg.norm(x[3:7])
+    states, controls, h = [], [], dt / 10
+    for _ in range(steps):
+        u = 4.5 + rng.uniform(-0.5, 0.5, 4)
+        states.append(x.copy())
+        controls.append(u)
+        for _ in range(10):
+            k1 = np.asarray(f(x, u))
+            k2 = np.asarray(f(x + h / 2 * k1, u))
+            k3 = np.asarray(f(x + h / 2 * k2, u))
+            k4 = np.asarray(f(x + h * k3, u))
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return np.array(states), np.array(controls)
+
+
+def test_the_observer_recovers_a_constant_frame_force_from_the_history():
+    truth = QUADROTOR.nominal.copy()
+    truth[7:10] = [2.0, -1.5, -3.0]  # the force the model is told nothing about
+    states, controls = _flight(truth)
+    spec = PredictorSpec("dob", "long", 16, architecture=ObserverConfig(samples=5))
+    observer = build_predictor(spec, QUADROTOR, _normaliser(QUADROTOR), horizon=20,
+                               key=jax.random.PRNGKey(0), dtype=jnp.float64, sample_time=0.01)
+    assert not jax.tree_util.tree_leaves(eqx.filter(observer, trainable_filter(observer)))
+    theta, deviation = observer(states, controls, np.zeros((20, 4)))
+    assert theta.shape == (1, QUADROTOR.n_params) and not np.any(deviation)
+    assert_close(theta[0, :7], QUADROTOR.nominal[:7], rtol=1e-6)  # only the forces move
+    # finite differences of the last samples: a newton's error is a few % of the force
+    assert_close(theta[0, 7:], truth[7:], atol=0.05)
+    with pytest.raises(ValueError, match="sample_time"):
+        build_predictor(spec, QUADROTOR, _normaliser(QUADROTOR), horizon=20,
+                        key=jax.random.PRNGKey(0))
+
+
+def test_the_observer_keeps_the_dtype_of_its_parameters():
+    states, controls = _flight(QUADROTOR.nominal)
+    spec = PredictorSpec("dob", "long", 16, architecture=ObserverConfig(samples=3))
+    observer = build_predictor(spec, QUADROTOR, _normaliser(QUADROTOR), horizon=20,
+                               key=jax.random.PRNGKey(0), sample_time=0.01)  # float32
+    theta, _ = observer(jnp.asarray(states, jnp.float32), jnp.asarray(controls, jnp.float32),
+                        jnp.zeros((20, 4), jnp.float32))
+    assert theta.dtype == jnp.float32  # under x64 too: a scan carries it in training

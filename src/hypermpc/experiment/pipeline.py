@@ -207,7 +207,8 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
             return TrainOutcome(spec.name, history.status, history.best_val_error,
                                 history.best_epoch, reused=True)
         predictor = build_predictor(spec, model, normaliser, horizon=preset.horizon,
-                                    theta_init=theta_init, key=jax.random.PRNGKey(seed))
+                                    theta_init=theta_init, key=jax.random.PRNGKey(seed),
+                                    sample_time=dataset.schema.sample_time)
         result = fit(predictor, spec, config.train, train, val,
                      dt=dataset.schema.sample_time, weights=np.asarray(system.state_weights),
                      run_dir=run_dir, run_config=config, resume=mode == "resume",

@@ -365,9 +365,6 @@ def _assemble(system: System, preset: Preset, out: Path, data_path: Path, datase
         payload[f"{key}_settings"] = asdict(decl.settings_for(preset.name))
         payload[f"{key}_episodes"] = {c: [episode_record(e) for e in r["episodes"]]
                                       for c, r in results.items()}
-    payload["checks"] = evaluate_checks(system.checks, payload) + [
-        c for decl in system.tasks for c in evaluate_checks(
-            [replace(k, section=system.results_key(decl.name)) for k in decl.checks], payload)]
     payload["training"] = {n: _training_summary(trained[n], histories[n]) for n in trained}
     payload["validation_error"] = {n: trained[n].result["best_val_error"] for n in names}
     payload["paired"] = ({n: paired_win_rate(table["hyperpm"]["errors"], r["errors"])
@@ -386,6 +383,9 @@ def _assemble(system: System, preset: Preset, out: Path, data_path: Path, datase
         payload[section.key] = _public(computed)
         if section.figures is not None:
             figures += section.figures(ctx, computed)
+    payload["checks"] = evaluate_checks(system.checks, payload) + [
+        c for decl in system.tasks for c in evaluate_checks(
+            [replace(k, section=system.results_key(decl.name)) for k in decl.checks], payload)]
     payload["figures"] = [str(Path(p).relative_to(out)) for p in figures]
     payload["_evaluation_s"] = evaluation_s
     return payload

@@ -23,8 +23,10 @@ def prefixed(jobs: list[Job], prefix: str) -> list[Job]:
 
 def seeds_payload(system: System, preset: Preset, payloads: dict[int, dict],
                   data_seed: int) -> dict:
-    """Mean and standard deviation across seeds of every predictor's test error and every
-    controller's summary, with the per-seed values (``results.json`` of a ``--seeds`` run).
+    """Mean and standard deviation across seeds of every predictor's test error, every
+    controller's summary and every number of the system's tabular sections (rows of
+    numbers, e.g. ``anticipation``), with the per-seed values (``results.json`` of a
+    ``--seeds`` run).
 
     A number a seed lacks (its job failed) is left out of that row's statistics; ``n`` says
     how many seeds a row has.
@@ -50,6 +52,14 @@ def seeds_payload(system: System, preset: Preset, payloads: dict[int, dict],
         key = system.results_key(task.name)
         out[key] = section(key, ("cost_mean", "success_rate", "solver_failure_rate",
                                  "solve_ms_p95"))
+    for extra in system.sections:  # a table of rows of numbers: each number across seeds
+        rows = [p[extra.key] for p in payloads.values() if isinstance(p.get(extra.key), dict)]
+        if rows and all(isinstance(r, dict) for t in rows for r in t.values()):
+            fields = tuple(dict.fromkeys(
+                f for t in rows for r in t.values() for f, v in r.items()
+                if isinstance(v, int | float) and not isinstance(v, bool)))
+            if fields:
+                out[extra.key] = section(extra.key, fields)
     labels = list(dict.fromkeys(c["label"] for p in payloads.values() for c in p["checks"]))
     out["checks"] = [{"label": label,
                       "met": {str(s): next((c["met"] for c in p["checks"]

@@ -10,10 +10,12 @@ from hypermpc.predictors._base import (
 from hypermpc.predictors.constant import ConstantPredictor
 from hypermpc.predictors.hyperdynamics import HyperDynamicsPredictor
 from hypermpc.predictors.hyperpm import CausalMaskedLinear, HyperPMPredictor, causal_block_mask
+from hypermpc.predictors.observer import ObserverPredictor
 from hypermpc.predictors.specs import (
     PREDICTOR_NAMES,
     HyperDynamicsConfig,
     HyperPMConfig,
+    ObserverConfig,
     PredictorSpec,
     ResidualConfig,
     build_predictor,
@@ -23,5 +25,5 @@ __all__ = [
     "Frozen", "GRUEncoder", "HistoryNormaliser", "Predictor", "trainable_filter",
     "ConstantPredictor", "HyperDynamicsPredictor", "HyperPMPredictor", "CausalMaskedLinear",
     "causal_block_mask", "PREDICTOR_NAMES", "HyperDynamicsConfig", "HyperPMConfig",
-    "PredictorSpec", "ResidualConfig", "build_predictor",
+    "ObserverConfig", "ObserverPredictor", "PredictorSpec", "ResidualConfig", "build_predictor",
 ]

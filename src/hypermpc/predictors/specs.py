@@ -21,12 +21,14 @@ from hypermpc.predictors._base import HistoryNormaliser, Predictor
 from hypermpc.predictors.constant import ConstantPredictor
 from hypermpc.predictors.hyperdynamics import HyperDynamicsPredictor
 from hypermpc.predictors.hyperpm import HyperPMPredictor
+from hypermpc.predictors.observer import ObserverPredictor
 
 __all__ = [
     "PREDICTOR_NAMES",
     "HyperDynamicsConfig",
     "HyperPMConfig",
     "ResidualConfig",
+    "ObserverConfig",
     "PredictorSpec",
     "build_predictor",
     "cast_floats",
@@ -76,7 +78,19 @@ class ResidualConfig:
     use_controls: bool = True
 
 
-Architecture = HyperDynamicsConfig | HyperPMConfig | ResidualConfig | None
+@dataclass(frozen=True)
+class ObserverConfig:
+    """The disturbance observer (:class:`~hypermpc.predictors.observer.ObserverPredictor`):
+    history intervals pooled by its least-squares fit. It has nothing to train."""
+
+    samples: int = 5
+
+    def __post_init__(self) -> None:
+        if self.samples < 1:
+            raise ValueError(f"samples must be >= 1, got {self.samples}")
+
+
+Architecture = HyperDynamicsConfig | HyperPMConfig | ResidualConfig | ObserverConfig | None
 
 
 @dataclass(frozen=True)
@@ -122,7 +136,8 @@ class PredictorSpec:
     @property
     def kind(self) -> str:
         return {HyperDynamicsConfig: "hyperdynamics", HyperPMConfig: "hyperpm",
-                ResidualConfig: "residual", type(None): "constant"}[type(self.architecture)]
+                ResidualConfig: "residual", ObserverConfig: "observer",
+                type(None): "constant"}[type(self.architecture)]
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -135,7 +150,8 @@ class PredictorSpec:
         kind = data.pop("kind")
         arch = data.pop("architecture")
         arch_cls = {"hyperdynamics": HyperDynamicsConfig, "hyperpm": HyperPMConfig,
-                    "residual": ResidualConfig, "constant": None}[kind]
+                    "residual": ResidualConfig, "observer": ObserverConfig,
+                    "constant": None}[kind]
         if arch_cls is not None:
             arch = _config(arch_cls, arch)
         residual = data.pop("residual", None)
@@ -149,7 +165,8 @@ def _config(cls, values: dict):
 
 def build_predictor(spec: PredictorSpec, model: DynamicsModel, normaliser: HistoryNormaliser,
                     *, horizon: int, theta_init: np.ndarray | None = None,
-                    key: jax.Array, dtype=jnp.float32) -> Predictor:
+                    key: jax.Array, dtype=jnp.float32,
+                    sample_time: float | None = None) -> Predictor:
     """Build the module for ``spec``.
 
     Args:
@@ -162,8 +179,10 @@ def build_predictor(spec: PredictorSpec, model: DynamicsModel, normaliser: Histo
         key: PRNG key for the initial weights.
         dtype: floating dtype of every array of the module (float32 for training speed;
             float64 for tight numerical checks). Training casts its data to it.
+        sample_time: the data's sample time, s (the observer differentiates its history).
     """
-    return cast_floats(_build(spec, model, normaliser, horizon, theta_init, key), dtype)
+    return cast_floats(_build(spec, model, normaliser, horizon, theta_init, key, sample_time),
+                       dtype)
 
 
 def cast_floats(module, dtype):
@@ -189,7 +208,7 @@ def _residual_spec(config: ResidualConfig, normaliser: HistoryNormaliser, key) -
         seed=int(jax.random.randint(key, (), 0, 2**31 - 1)))
 
 
-def _build(spec, model, normaliser, horizon, theta_init, key) -> Predictor:
+def _build(spec, model, normaliser, horizon, theta_init, key, sample_time) -> Predictor:
     if spec.residual is not None:
         if theta_init is None:
             raise ValueError(f"{spec.name}: predicting on the residual model needs the trained "
@@ -215,6 +234,10 @@ def _build(spec, model, normaliser, horizon, theta_init, key) -> Predictor:
             delta_max=arch.delta_max, sigma_robust=arch.sigma_robust, band=arch.band,
             last_point_on_const=arch.last_point_on_const,
             use_planned_controls=arch.use_planned_controls, key=key)
+    if isinstance(arch, ObserverConfig):
+        if sample_time is None:
+            raise ValueError(f"{spec.name}: the observer needs the data's sample_time")
+        return ObserverPredictor(model, theta, sample_time=sample_time, samples=arch.samples)
     if isinstance(arch, ResidualConfig):
         return ConstantPredictor(residual_model(model, theta, _residual_spec(arch, normaliser,
                                                                              key)))

@@ -61,7 +61,7 @@ def skeleton_from_config(config: RunConfig) -> Predictor:
     """Rebuild a predictor with the stored structure (weights are loaded separately)."""
     return build_predictor(config.predictor, config.resolve_model(), config.normaliser.build(),
                            horizon=config.horizon, theta_init=np.asarray(config.theta_init),
-                           key=jax.random.PRNGKey(0))
+                           key=jax.random.PRNGKey(0), sample_time=config.sample_time)
 
 
 def load_run(run_dir: str | Path) -> tuple[Predictor, RunConfig]:

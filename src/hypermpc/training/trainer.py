@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import equinox as eqx
@@ -184,6 +184,9 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
     steps = n_train // batch_size  # drop the last partial batch (fixed shapes, one compile)
     if config.steps_per_epoch is not None:
         steps = min(steps, config.steps_per_epoch)
+    if not jax.tree_util.tree_leaves(partition(predictor)[0]):
+        # nothing to train (the observer): one epoch of one step, for its validation error
+        config, steps = replace(config, epochs=1), 1
     optimizer = make_optimizer(config.lr, config.weight_decay, config.clip, config.clip_mode,
                                config.lr_schedule, total_steps=steps * config.epochs)
     train_epoch = make_train_epoch(optimizer, basis=basis, dt=dt, n_steps=n_steps,

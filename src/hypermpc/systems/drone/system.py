@@ -29,11 +29,18 @@ from hypermpc.experiment import (
     Study,
     System,
 )
+from hypermpc.experiment.anticipation import Anticipation, anticipation_section
 from hypermpc.experiment.figures import pick_windows, rollout_figure
 from hypermpc.experiment.report import fmt
 from hypermpc.models import QUADROTOR
 from hypermpc.models.quadrotor import GRAVITY, PAYLOAD_MASS
-from hypermpc.predictors import HyperDynamicsConfig, HyperPMConfig, PredictorSpec, ResidualConfig
+from hypermpc.predictors import (
+    HyperDynamicsConfig,
+    HyperPMConfig,
+    ObserverConfig,
+    PredictorSpec,
+    ResidualConfig,
+)
 from hypermpc.systems.drone.data import generate_drone_data
 from hypermpc.systems.drone.study import DEFAULTS, rope_length_study
 from hypermpc.systems.drone.tracking import Tracking, TrackingConfig
@@ -44,7 +51,7 @@ __all__ = ["DRONE_SYSTEM", "PAPER", "QUICK", "TINY", "BASE_OF"]
 _PAPER = {"const_l": 0.0655, "hd_l": 0.0252, "hyperpm": 0.0176, "res": 0.0186,
           "hd_l_res": 0.0184, "hyperpm_res": 0.0164}
 """The paper's drone prediction table (errors; improvements are against the same base)."""
-BASE_OF = {"const_l": "const_l", "hd_l": "const_l", "hyperpm": "const_l",
+BASE_OF = {"const_l": "const_l", "hd_l": "const_l", "dob": "const_l", "hyperpm": "const_l",
            "hyperpm_eac": "const_l", "res": "res", "hd_l_res": "res", "hyperpm_res": "res"}
 """Each predictor's ``const_l`` of the same dynamics model (nominal or residual)."""
 
@@ -63,6 +70,7 @@ def _predictors(hyperpm: HyperPMConfig, batch: int | None = None) -> tuple[Predi
     specs = (
         PredictorSpec("const_l", "long", 128, init_from=None),
         PredictorSpec("hd_l", "long", 128, architecture=_HD),
+        PredictorSpec("dob", "long", 128, architecture=ObserverConfig(samples=5)),
         PredictorSpec("hyperpm", "long", 128, n_reg=_N_REG, architecture=hyperpm),
         PredictorSpec("hyperpm_eac", "long", 128, n_reg=_N_REG,
                       architecture=replace(hyperpm, use_planned_controls=False)),
@@ -167,6 +175,15 @@ def _paths_figure(ctx, tracked: dict):
                          "and payload (dotted)")
 
 
+ANTICIPATION = Anticipation(
+    truth=lambda windows, dt: _as_theta(_window_force(windows, dt), QUADROTOR.n_params),
+    groups=(("horizontal", ("fx", "fy")), ("vertical", ("fz",))),
+    predictors=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac"),
+    note="The truth is the force the nominal model needs: the rope's pull plus m_p(v̇ + g), "
+    "averaged over 90 ms. The residual variants' forces add to their network's own and are "
+    "not scored.")
+
+
 def _closed_loop_needed(episode, period: float) -> np.ndarray:
     rope = np.stack([episode.hidden[f"rope_f{c}"] for c in "xyz"], axis=-1)
     force = _needed_force(episode.states[:, 7:10], rope, period)[:-1]
@@ -220,8 +237,8 @@ TRACKING = ClosedLoop(
     settings={"quick": TrackingConfig(n_episodes=3), "paper": TrackingConfig(n_episodes=30),
               "tiny": TrackingConfig(n_nodes=20, episode_s=0.4, n_episodes=1, cost_from_s=0.1,
                                      plant_timestep=1e-3)},
-    controllers=("const_l", "hd_l", "hyperpm", "hyperpm_eac", "oracle", "res", "hd_l_res",
-                 "hyperpm_res", "oracle_res"),
+    controllers=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "oracle", "res",
+                 "hd_l_res", "hyperpm_res", "oracle_res"),
     oracles=(Oracle("oracle", "const_l"), Oracle("oracle_res", "res")),
     options=(Option("--nodes", "MPC shooting intervals (× dt).", "n_nodes", int, 2),
              Option("--seconds", "Episode length, s.", "episode_s", float, 0.1),
@@ -246,7 +263,8 @@ DRONE_SYSTEM = System(
                "rope", ("tendon", "chain")),
         Option("--episode-seconds", "Episode length, s.", "episode_s", float, 1.0))),
     reference="const_l",
-    table=("const_l", "hd_l", "hyperpm", "hyperpm_eac", "res", "hd_l_res", "hyperpm_res"),
+    table=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "res", "hd_l_res",
+           "hyperpm_res"),
     paper={n: {"error": e} for n, e in _PAPER.items()},
     paper_title="\"Long-horizon prediction error for drone with payload\"",
     description="MuJoCo quadrotor (1.325 kg) with a 0.5 kg payload on a 1 m rope attached at "
@@ -254,10 +272,12 @@ DRONE_SYSTEM = System(
     "references.",
     checks=(Check("hyperpm", "<", 1.0, "hd_l", paper=0.698),
             Check("hd_l", "<", 1.0, "const_l", paper=0.385),
-            Check("hyperpm_res", "<", 1.0, "res", paper=0.882)),
+            Check("hyperpm_res", "<", 1.0, "res", paper=0.882),
+            Check("hyperpm", ">=", 0.5, metric="r2_horizontal", section="anticipation")),
     tasks=(TRACKING,),
     sections=(Section("prediction_by_base", "Prediction by base model (paper: drone table)",
                       _by_base, _render_by_base),
+              anticipation_section(ANTICIPATION),
               Section("tracking_relative", "Tracking cost relative to `const_l` (paper: drone "
                       "figure)", _relative, _render_relative)),
     figures=_figures, docs="docs/drone.md",
