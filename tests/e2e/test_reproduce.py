@@ -48,12 +48,12 @@ def test_drone_reproduce_tiny_runs_every_predictor_and_controller(tmp_path):
                                        str(out)])
     assert result.exit_code == 0, result.output
     results = json.loads((out / "results.json").read_text())
-    names = ["const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "res", "hd_l_res",
-             "hyperpm_res"]
+    names = ["const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "hyperpm_dob", "res",
+             "hd_l_res", "hyperpm_res"]
     assert list(results["prediction"]) == names
     assert results["prediction"]["const_l"]["improvement_pct"] == 0.0
-    controllers = ["const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "oracle", "res",
-                   "hd_l_res", "hyperpm_res", "oracle_res"]
+    controllers = ["const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "hyperpm_dob",
+                   "oracle", "res", "hd_l_res", "hyperpm_res", "oracle_res"]
     assert list(results["mpc"]) == controllers
     for row in results["mpc"].values():
         assert row["n_episodes"] == 1 and np.isfinite(row["cost_mean"])
@@ -64,7 +64,7 @@ def test_drone_reproduce_tiny_runs_every_predictor_and_controller(tmp_path):
     # the nominal-base predictors' forces against the needed force, and the held truth
     anticipation = results["anticipation"]
     assert set(anticipation) == {"const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac",
-                                 "truth_held"}
+                                 "hyperpm_dob", "truth_held"}
     for row in anticipation.values():
         assert len(row["r2_horizontal_by_step"]) == results["settings"]["horizon"]
     assert anticipation["truth_held"]["r2_horizontal_by_step"][0] == 1.0

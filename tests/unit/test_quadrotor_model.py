@@ -214,3 +214,23 @@ def test_the_observer_keeps_the_dtype_of_its_parameters():
     theta, _ = observer(jnp.asarray(states, jnp.float32), jnp.asarray(controls, jnp.float32),
                         jnp.zeros((20, 4), jnp.float32))
     assert theta.dtype == jnp.float32  # under x64 too: a scan carries it in training
+
+
+def test_hyperpm_on_the_observer_moves_the_forces_away_from_the_present_estimate():
+    truth = QUADROTOR.nominal.copy()
+    truth[7:10] = [2.0, -1.5, -3.0]
+    states, controls = _flight(truth)
+    arch = HyperPMConfig(n_control_points=4, gru_size=4, features=4, hidden2=8, delta_max=3.0,
+                         observer=ObserverConfig(samples=5))
+    spec = PredictorSpec("hyperpm_dob", "long", 16, architecture=arch)
+    assert PredictorSpec.from_dict(spec.to_dict()) == spec  # config.json round trip
+    predictor = build_predictor(spec, QUADROTOR, _normaliser(QUADROTOR), horizon=20,
+                                key=jax.random.PRNGKey(0), dtype=jnp.float64, sample_time=0.01)
+    observer = build_predictor(PredictorSpec("dob", "long", 16, architecture=arch.observer),
+                               QUADROTOR, _normaliser(QUADROTOR), horizon=20,
+                               key=jax.random.PRNGKey(0), dtype=jnp.float64, sample_time=0.01)
+    points, deviation = predictor(states, controls, controls[:20])
+    present = np.asarray(observer(states, controls, controls[:20])[0][0, 7:])
+    assert_close(points[:, 7:] - present, deviation, rtol=1e-9, atol=1e-9)
+    assert_close(points[-1, 7:], present, rtol=1e-9, atol=1e-12)  # the last point stays there
+    assert_close(points[:, :7], np.tile(predictor.theta_const[:7], (4, 1)), rtol=0)

@@ -39,6 +39,7 @@ from hypermpc.predictors._base import (
     small_normal,
     to_raw,
 )
+from hypermpc.predictors.observer import ObserverPredictor
 
 __all__ = ["causal_block_mask", "CausalMaskedLinear", "HyperPMPredictor"]
 
@@ -101,6 +102,11 @@ class HyperPMPredictor(Predictor):
         last_point_on_const: force the last control point to θ_const.
         use_planned_controls: False gives the ``hyperpm_eac`` ablation.
         key: PRNG key.
+        observer: centre the additive parameters' deviations on this observer's estimate
+            of the present (:class:`~hypermpc.predictors.observer.ObserverPredictor`)
+            instead of θ_const: the network then predicts how the parameters move away
+            from what the history says they are now (the last control point, if forced,
+            stays on that estimate).
     """
 
     model: DynamicsModel = eqx.field(static=True)
@@ -124,12 +130,14 @@ class HyperPMPredictor(Predictor):
     positive: Frozen
     learnable: Frozen
     additive: Frozen
+    observer: ObserverPredictor | None
 
     def __init__(self, model: DynamicsModel, normaliser: HistoryNormaliser,
                  theta_const: np.ndarray, *, horizon: int, n_control_points: int,
                  gru_size: int, features: int, hidden2: int, delta_max: float,
                  sigma_robust: float, band: int = -1, last_point_on_const: bool = True,
-                 use_planned_controls: bool = True, key: jax.Array):
+                 use_planned_controls: bool = True, key: jax.Array,
+                 observer: ObserverPredictor | None = None):
         if not 0 < delta_max:
             raise ValueError(f"delta_max must be > 0, got {delta_max}")
         if sigma_robust < 0:
@@ -163,6 +171,10 @@ class HyperPMPredictor(Predictor):
         self.positive = Frozen(model.positive_mask)
         self.learnable = Frozen(model.learnable_mask)
         self.additive = Frozen(model.additive_mask[list(self.varying)])
+        if observer is not None and not self.additive.value.any():
+            raise ValueError(f"model {model.name!r} has no additive varying parameter for the "
+                             "observer to centre on")
+        self.observer = observer
 
     @property
     def horizon(self) -> int:
@@ -209,6 +221,10 @@ class HyperPMPredictor(Predictor):
         delta = self.deltas(history_states, history_controls, planned_controls, key=key,
                             training=training)
         base = self.theta_const[np.asarray(self.varying)][None, :]
+        if self.observer is not None:
+            present, _ = self.observer.varying_points(history_states, history_controls,
+                                                      planned_controls)
+            base = jnp.where(self.additive.value, present, base)
         deviation = delta - 1.0
         if not self.model.additive_mask.any():  # every varying parameter relative
             return base * delta, deviation

@@ -49,6 +49,18 @@ class HyperDynamicsConfig:
 
 
 @dataclass(frozen=True)
+class ObserverConfig:
+    """The disturbance observer (:class:`~hypermpc.predictors.observer.ObserverPredictor`):
+    history intervals pooled by its least-squares fit. It has nothing to train."""
+
+    samples: int = 5
+
+    def __post_init__(self) -> None:
+        if self.samples < 1:
+            raise ValueError(f"samples must be >= 1, got {self.samples}")
+
+
+@dataclass(frozen=True)
 class HyperPMConfig:
     """HyperPM hyper-parameters (the paper's appendix tables; the authors' code for the rest)."""
 
@@ -61,8 +73,13 @@ class HyperPMConfig:
     band: int = 3
     last_point_on_const: bool = True
     use_planned_controls: bool = True
+    observer: ObserverConfig | None = None
+    """Centre the additive parameters on a disturbance observer's estimate of the present
+    (``hyperpm_dob``); None: on θ_const (the paper's HyperPM)."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.observer, dict):  # read back from config.json
+            object.__setattr__(self, "observer", ObserverConfig(**self.observer))
         if self.n_control_points < 1:
             raise ValueError(f"n_control_points must be >= 1, got {self.n_control_points}")
 
@@ -76,18 +93,6 @@ class ResidualConfig:
     outputs: tuple[int, ...] = (1,)
     inputs: tuple[int, ...] | None = None
     use_controls: bool = True
-
-
-@dataclass(frozen=True)
-class ObserverConfig:
-    """The disturbance observer (:class:`~hypermpc.predictors.observer.ObserverPredictor`):
-    history intervals pooled by its least-squares fit. It has nothing to train."""
-
-    samples: int = 5
-
-    def __post_init__(self) -> None:
-        if self.samples < 1:
-            raise ValueError(f"samples must be >= 1, got {self.samples}")
 
 
 Architecture = HyperDynamicsConfig | HyperPMConfig | ResidualConfig | ObserverConfig | None
@@ -208,6 +213,13 @@ def _residual_spec(config: ResidualConfig, normaliser: HistoryNormaliser, key) -
         seed=int(jax.random.randint(key, (), 0, 2**31 - 1)))
 
 
+def _observer(config: ObserverConfig, model, theta, sample_time, name: str
+              ) -> ObserverPredictor:
+    if sample_time is None:
+        raise ValueError(f"{name}: the observer needs the data's sample_time")
+    return ObserverPredictor(model, theta, sample_time=sample_time, samples=config.samples)
+
+
 def _build(spec, model, normaliser, horizon, theta_init, key, sample_time) -> Predictor:
     if spec.residual is not None:
         if theta_init is None:
@@ -233,11 +245,11 @@ def _build(spec, model, normaliser, horizon, theta_init, key, sample_time) -> Pr
             gru_size=arch.gru_size, features=arch.features, hidden2=arch.hidden2,
             delta_max=arch.delta_max, sigma_robust=arch.sigma_robust, band=arch.band,
             last_point_on_const=arch.last_point_on_const,
-            use_planned_controls=arch.use_planned_controls, key=key)
+            use_planned_controls=arch.use_planned_controls, key=key,
+            observer=None if arch.observer is None else _observer(arch.observer, model, theta,
+                                                                  sample_time, spec.name))
     if isinstance(arch, ObserverConfig):
-        if sample_time is None:
-            raise ValueError(f"{spec.name}: the observer needs the data's sample_time")
-        return ObserverPredictor(model, theta, sample_time=sample_time, samples=arch.samples)
+        return _observer(arch, model, theta, sample_time, spec.name)
     if isinstance(arch, ResidualConfig):
         return ConstantPredictor(residual_model(model, theta, _residual_spec(arch, normaliser,
                                                                              key)))

@@ -52,7 +52,8 @@ _PAPER = {"const_l": 0.0655, "hd_l": 0.0252, "hyperpm": 0.0176, "res": 0.0186,
           "hd_l_res": 0.0184, "hyperpm_res": 0.0164}
 """The paper's drone prediction table (errors; improvements are against the same base)."""
 BASE_OF = {"const_l": "const_l", "hd_l": "const_l", "dob": "const_l", "hyperpm": "const_l",
-           "hyperpm_eac": "const_l", "res": "res", "hd_l_res": "res", "hyperpm_res": "res"}
+           "hyperpm_eac": "const_l", "hyperpm_dob": "const_l", "res": "res", "hd_l_res": "res",
+           "hyperpm_res": "res"}
 """Each predictor's ``const_l`` of the same dynamics model (nominal or residual)."""
 
 _HYPERPM = HyperPMConfig(n_control_points=8, gru_size=16, features=8, hidden2=64,
@@ -60,6 +61,8 @@ _HYPERPM = HyperPMConfig(n_control_points=8, gru_size=16, features=8, hidden2=64
 _RES = ResidualConfig(hidden=(32,), outputs=(7, 8, 9), inputs=tuple(range(3, 13)),
                       use_controls=False)
 _HD = HyperDynamicsConfig(16, 128)
+_DOB = ObserverConfig(samples=5)
+"""The disturbance observer pools the last 5 history intervals (50 ms)."""
 _N_REG = 0.0
 """HyperPM's L1 penalty on the deviations. The paper has no drone table; the authors'
 default 0.05 weighs |Δθ| in newtons here (additive forces) and holds the horizontal forces
@@ -70,10 +73,12 @@ def _predictors(hyperpm: HyperPMConfig, batch: int | None = None) -> tuple[Predi
     specs = (
         PredictorSpec("const_l", "long", 128, init_from=None),
         PredictorSpec("hd_l", "long", 128, architecture=_HD),
-        PredictorSpec("dob", "long", 128, architecture=ObserverConfig(samples=5)),
+        PredictorSpec("dob", "long", 128, architecture=_DOB),
         PredictorSpec("hyperpm", "long", 128, n_reg=_N_REG, architecture=hyperpm),
         PredictorSpec("hyperpm_eac", "long", 128, n_reg=_N_REG,
                       architecture=replace(hyperpm, use_planned_controls=False)),
+        PredictorSpec("hyperpm_dob", "long", 128, n_reg=_N_REG,
+                      architecture=replace(hyperpm, observer=_DOB)),
         PredictorSpec("res", "long", 128, architecture=_RES),
         PredictorSpec("hd_l_res", "long", 128, architecture=_HD, init_from="res",
                       residual=_RES),
@@ -178,7 +183,7 @@ def _paths_figure(ctx, tracked: dict):
 ANTICIPATION = Anticipation(
     truth=lambda windows, dt: _as_theta(_window_force(windows, dt), QUADROTOR.n_params),
     groups=(("horizontal", ("fx", "fy")), ("vertical", ("fz",))),
-    predictors=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac"),
+    predictors=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "hyperpm_dob"),
     note="The truth is the force the nominal model needs: the rope's pull plus m_p(v̇ + g), "
     "averaged over 90 ms. The residual variants' forces add to their network's own and are "
     "not scored.")
@@ -237,8 +242,8 @@ TRACKING = ClosedLoop(
     settings={"quick": TrackingConfig(n_episodes=3), "paper": TrackingConfig(n_episodes=30),
               "tiny": TrackingConfig(n_nodes=20, episode_s=0.4, n_episodes=1, cost_from_s=0.1,
                                      plant_timestep=1e-3)},
-    controllers=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "oracle", "res",
-                 "hd_l_res", "hyperpm_res", "oracle_res"),
+    controllers=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "hyperpm_dob", "oracle",
+                 "res", "hd_l_res", "hyperpm_res", "oracle_res"),
     oracles=(Oracle("oracle", "const_l"), Oracle("oracle_res", "res")),
     options=(Option("--nodes", "MPC shooting intervals (× dt).", "n_nodes", int, 2),
              Option("--seconds", "Episode length, s.", "episode_s", float, 0.1),
@@ -263,8 +268,8 @@ DRONE_SYSTEM = System(
                "rope", ("tendon", "chain")),
         Option("--episode-seconds", "Episode length, s.", "episode_s", float, 1.0))),
     reference="const_l",
-    table=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "res", "hd_l_res",
-           "hyperpm_res"),
+    table=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "hyperpm_dob", "res",
+           "hd_l_res", "hyperpm_res"),
     paper={n: {"error": e} for n, e in _PAPER.items()},
     paper_title="\"Long-horizon prediction error for drone with payload\"",
     description="MuJoCo quadrotor (1.325 kg) with a 0.5 kg payload on a 1 m rope attached at "
