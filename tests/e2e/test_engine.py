@@ -74,3 +74,4 @@ def test_seeds_give_mean_and_std_across_training_seeds(tmp_path):
     assert set(summary["mpc"]) == {"const_l", "hyperpm", "oracle"}
     r2 = summary["anticipation"]["hyperpm"]["r2_mass"]  # a section's numbers across seeds too
     assert r2["n"] == 2 and r2["mean"] == np.mean(list(r2["per_seed"].values()))
+    assert "## Anticipation" in (out / "report.md").read_text()

@@ -240,6 +240,18 @@ def render_seeds_report(system: System, summary: dict) -> str:
                          + " | " + " | ".join(_across(row["success_rate"], ".0f", 100.0))
                          + " |")
         lines.append("")
+    for extra in system.sections:  # a system's tabular sections: each number's mean ± std
+        rows = summary.get(extra.key)
+        if not rows:
+            continue
+        fields = list(dict.fromkeys(f for r in rows.values() for f in r))
+        lines += [f"## {extra.title}", "", "Mean ± std across seeds.", "",
+                  "| row | " + " | ".join(f"`{f}`" for f in fields) + " |",
+                  "|" + "---|" * (len(fields) + 1)]
+        for name, r in rows.items():
+            lines.append(f"| `{name}` | " + " | ".join(
+                _across(r[f])[0] if f in r else "—" for f in fields) + " |")
+        lines.append("")
     if summary["checks"]:
         lines += ["## Checks of the paper's claims, per seed", "",
                   "| check | " + " | ".join(cols) + " |", "|" + "---|" * (len(seeds) + 1)]
