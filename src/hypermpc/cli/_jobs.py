@@ -169,7 +169,8 @@ def study(ctx, system, name, out_dir, workers, executor, address, preset, **extr
 @_system_arg
 @click.option("--set", "setting", required=True, metavar="FIELD=V1,V2,...",
               help="The setting to vary and its values, e.g. sigma_robust=0.05,0.2,0.5 (a "
-              "field of the predictor, its architecture, or lr, weight_decay, clip, epochs).")
+              "field of the predictor, its architecture, or lr, weight_decay, clip, epochs, "
+              "history).")
 @click.option("--out", "out_dir", required=True, type=click.Path(),
               help="Output folder: sweep.json, sweep.md, runs/ (and data/).")
 @click.option("--data", "data_path", type=click.Path(exists=True), default=None,
@@ -198,7 +199,7 @@ def sweep(ctx, system, setting, out_dir, data_path, seed, init_run, reuse_runs, 
     field = field.strip()
     preset_def = sysdef.preset(preset)
     values = parse_values(preset_def.spec(predictor), preset_def.train_config(predictor), field,
-                          text)
+                          text, history=preset_def.history)
     out = _writable_folder(out_dir)
     with _pool(workers, executor, address) as pool:
         payload = run(sysdef, predictor, field, values, out, preset_name=preset,

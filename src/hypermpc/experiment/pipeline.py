@@ -27,7 +27,7 @@ from hypermpc.experiment.splits import (
     read_split_file,
     split_windows,
 )
-from hypermpc.experiment.system import System, with_override
+from hypermpc.experiment.system import System, with_override, with_window
 from hypermpc.predictors import HistoryNormaliser, build_predictor
 from hypermpc.predictors.specs import float_dtype
 from hypermpc.training.checkpoint import (
@@ -177,7 +177,7 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
         TrainingDiverged: the loss became NaN/inf (the run is kept, status ``diverged``).
     """
     run_dir = Path(run_dir)
-    preset = system.preset(preset_name)
+    preset = with_window(system.preset(preset_name), override)
     spec = preset.spec(predictor_name)
     train_config = preset.train_config(predictor_name, epochs=epochs, seed=seed)
     for name, value in (override or {}).items():

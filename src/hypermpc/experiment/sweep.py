@@ -20,16 +20,25 @@ from hypermpc.evaluation.report import prediction_section
 from hypermpc.experiment.jobs import Job, JobPool
 from hypermpc.experiment.pipeline import evaluate_runs
 from hypermpc.experiment.reproduction import resolve_data, train_job
-from hypermpc.experiment.system import TRAIN_FIELDS, System, sweep_fields, with_override
+from hypermpc.experiment.system import (
+    TRAIN_FIELDS,
+    WINDOW_FIELDS,
+    System,
+    sweep_fields,
+    with_override,
+    with_window,
+)
 from hypermpc.predictors import PredictorSpec
 from hypermpc.training.config import TrainConfig
 
 __all__ = ["sweep", "sweep_fields", "with_override", "parse_values"]
 
-def parse_values(spec: PredictorSpec, train: TrainConfig, field: str, text: str) -> list:
-    """The comma-separated ``text`` as values of ``field``'s type (int, float or bool)."""
+def parse_values(spec: PredictorSpec, train: TrainConfig, field: str, text: str,
+                 history: int = 1) -> list:
+    """The comma-separated ``text`` as values of ``field``'s type (int, float or bool);
+    ``history`` is the preset's (the type of a ``history`` sweep)."""
     current = (getattr(train, field) if field in TRAIN_FIELDS
-               else sweep_fields(spec).get(field))
+               else history if field in WINDOW_FIELDS else sweep_fields(spec).get(field))
     with_override(spec, train, field, current)  # an unknown field fails here
     kind = type(current)
     values = []
@@ -86,6 +95,7 @@ def sweep(system: System, predictor: str, field: str, values: list, out: str | P
     spec = preset.spec(predictor)
     for value in values:
         with_override(spec, preset.train_config(predictor), field, value)
+        with_window(preset, {field: value})  # a history too short fails here, not in a job
     runs = out / "runs"
     with FolderLock(out, "sweep folder"):
         data = resolve_data(system, preset, out, data_path, seed, log)

@@ -109,6 +109,21 @@ class Preset:
 
 TRAIN_FIELDS = ("lr", "weight_decay", "clip", "epochs")
 """Optimisation settings a run may override (:func:`with_override`)."""
+WINDOW_FIELDS = ("history",)
+"""Window settings of the preset a run may override (:func:`with_window`): the history
+length T_o the predictor reads."""
+
+
+def with_window(preset: Preset, override: dict | None) -> Preset:
+    """``preset`` with the :data:`WINDOW_FIELDS` of ``override`` set.
+
+    Raises:
+        ValueError: a history shorter than 2 samples.
+    """
+    window = {k: v for k, v in (override or {}).items() if k in WINDOW_FIELDS}
+    if "history" in window and int(window["history"]) < 2:
+        raise ValueError(f"--set history: at least 2 samples, got {window['history']}")
+    return dataclasses.replace(preset, **window) if window else preset
 
 
 def sweep_fields(spec: PredictorSpec) -> dict[str, Any]:
@@ -131,6 +146,8 @@ def with_override(spec: PredictorSpec, train: TrainConfig, field: str, value: An
     """
     if field in TRAIN_FIELDS:
         return spec, dataclasses.replace(train, **{field: value})
+    if field in WINDOW_FIELDS:  # the preset's, set by with_window
+        return spec, train
     own = {f.name for f in dataclasses.fields(spec)}
     if field in own and field in sweep_fields(spec):
         return dataclasses.replace(spec, **{field: value}), train
@@ -138,7 +155,7 @@ def with_override(spec: PredictorSpec, train: TrainConfig, field: str, value: An
         arch = dataclasses.replace(spec.architecture, **{field: value})
         return dataclasses.replace(spec, architecture=arch), train
     raise ValueError(f"--set {field}: {spec.name} has no such setting; choose one of "
-                     f"{sorted([*sweep_fields(spec), *TRAIN_FIELDS])}")
+                     f"{sorted([*sweep_fields(spec), *TRAIN_FIELDS, *WINDOW_FIELDS])}")
 
 
 @dataclass(frozen=True)
