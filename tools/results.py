@@ -181,6 +181,29 @@ def _section(system_name: str, key: str, root: Path) -> str:
     return "\n".join(section.render(results[key], results))
 
 
+def _sweep_over_seeds(name: str, root: Path) -> str:
+    """``results/<name>/seed_*/sweep.json`` (one ``hypermpc sweep`` per training seed): the
+    validation and test error of each value, mean ± std across the seeds."""
+    import numpy as np
+
+    files = sorted((root / "results" / name).glob("seed_*/sweep.json"))
+    if not files:
+        raise RenderError(f"results/{name}/seed_*/sweep.json are missing")
+    sweeps = [json.loads(f.read_text()) for f in files]
+    field = sweeps[0]["field"]
+    lines = [f"| `{field}` | validation error | test error | test windows |", "|---|---|---|---|"]
+    for value in sweeps[0]["values"]:
+        run = f"{field}={value:g}" if isinstance(value, float) else f"{field}={value}"
+        rows = [s["runs"][run] for s in sweeps if run in s["runs"]]
+        val = np.array([r["best_val_error"] for r in rows])
+        test = np.array([r["test"]["error_mean"] for r in rows])
+        lines.append(f"| {value} | {val.mean():.4g} ± {val.std():.2g} | {test.mean():.4g} ± "
+                     f"{test.std():.2g} | {rows[0]['test']['n_windows']} |")
+    seeds = ", ".join(str(s["seed"]) for s in sweeps)
+    return "\n".join(lines) + (f"\n\n`{sweeps[0]['predictor']}`, training seeds {seeds}; mean "
+                               "± std across the seeds (`results/" + name + "/`).")
+
+
 def _checks(system_name: str, root: Path) -> str:
     from hypermpc.experiment.checks import render_checks
     return "\n".join(render_checks(load_results(root, system_name)["checks"]))
@@ -269,6 +292,9 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
     out["drone.tracking"] = lambda: _tracking(root)
     out["quickstart.time"] = lambda: _quickstart_time(root)
     out["benchmarks.table"] = lambda: _benchmarks(root)
+    for folder in sorted((root / "results").glob("*/seed_0")):  # a sweep per seed
+        name = folder.parent.name
+        out[f"sweep.{name}"] = lambda name=name: _sweep_over_seeds(name, root)
     for s in SYSTEMS:
         for section in _system(s).sections:
             out[f"{s}.section.{section.key}"] = lambda s=s, k=section.key: _section(s, k, root)
