@@ -1,12 +1,12 @@
 """The quadrotor with a rope-suspended payload (the paper's drone table and figure).
 
 Paper settings (appendix C and Tables 12–14; the authors' code where they are silent, e.g.
-the history, strides and state weights): history 25,
-horizon 100 samples at 100 Hz, strides 5 / 10, state weights x, y 1, z 10, vx, vy 0.1, vz 1;
-HyperPM 8 control points, GRU 16, 8 features, σ_robust 0.05, batch 128; HD_l GRU 16 + 2×128;
-res one layer of 32 (tanh) adding frame forces; ``hd_l_res`` and ``hyperpm_res`` predict the
-forces on top of the trained ``res``. Choices: ``docs/drone.md``.
-"""
+the strides and state weights): horizon 100 samples at 100 Hz, strides 5 / 10, state weights
+x, y 1, z 10, vx, vy 0.1, vz 1; HyperPM 8 control points, GRU 16, 8 features, σ_robust 0.05,
+batch 128; HD_l GRU 16 + 2×128; res one layer of 32 (tanh) adding frame forces; ``hd_l_res``
+and ``hyperpm_res`` predict the forces on top of the trained ``res``. A history of 100 samples
+(the authors' code: 25), chosen on the validation split over three training seeds. Choices:
+``docs/drone.md``."""
 
 from __future__ import annotations
 
@@ -87,7 +87,7 @@ def _predictors(hyperpm: HyperPMConfig, batch: int | None = None) -> tuple[Predi
     return specs if batch is None else tuple(replace(s, batch_size=batch) for s in specs)
 
 
-_WINDOWS = dict(history=25, horizon=100, stride_train=5, stride_val=10, stride_test=5)
+_WINDOWS = dict(history=100, horizon=100, stride_train=5, stride_val=10, stride_test=5)
 _EXTRAS = (PredictorSpec("hyperpm_free_end", "long", 128, n_reg=_N_REG,
                          architecture=replace(_HYPERPM, last_point_on_const=False)),)
 """HyperPM whose last control point is free (not forced to θ_const): trained by name, the
