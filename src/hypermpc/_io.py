@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from hypermpc.errors import UserError
+
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json",
            "json_safe", "read_json", "FolderLock", "LockedError", "LOCK_FILE"]
 
@@ -119,8 +121,12 @@ def read_json(path: str | os.PathLike, error: type[Exception] = ValueError) -> A
                     ) from None
 
 
-class LockedError(RuntimeError):
-    """Another process holds the lock on a folder this command wants to write."""
+class LockedError(UserError, RuntimeError):
+    """Another process holds the lock on a folder this command wants to write.
+
+    Raised by :class:`FolderLock` on entry; the message names the folder and the process
+    that holds it. The user waits for that command to finish or chooses another folder.
+    """
 
 
 class FolderLock:

@@ -14,11 +14,18 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hypermpc.errors import UserError
+
 __all__ = ["ObjectReferenceError", "is_reference", "load_object", "normalise_reference"]
 
 
-class ObjectReferenceError(LookupError):
-    """A ``file.py:NAME`` / ``module:NAME`` reference cannot be resolved."""
+class ObjectReferenceError(UserError, LookupError):
+    """A ``file.py:NAME`` / ``module:NAME`` reference cannot be resolved.
+
+    Raised by :func:`load_object` when the file or module is missing, fails to import (the
+    message carries the import's exception) or lacks ``NAME``. The user fixes the path, the
+    file or the name.
+    """
 
 
 def is_reference(text: str) -> bool:

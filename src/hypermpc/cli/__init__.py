@@ -4,8 +4,10 @@
 ``path/to/file.py:NAME`` / ``package.module:NAME`` to a user's system or dynamics model.
 The options a system or task declares (``generate`` and ``control``), its predictor names
 and its presets are added to the command once ``SYSTEM`` is known, so ``hypermpc train
-pendulum --help`` shows them. A user error (bad path, bad data, unknown name, a folder in
-use) prints one line and exits with 2; a diverged training exits with 3.
+pendulum --help`` shows them. A user error (:class:`~hypermpc.errors.UserError`: bad path,
+bad data, unknown name or setting, a folder in use) prints one line and exits with 2; a
+diverged training exits with 3. Any other exception is a bug in hypermpc: it keeps its
+traceback, which ends with a line saying where to report it.
 """
 
 from __future__ import annotations

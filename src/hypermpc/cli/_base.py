@@ -36,8 +36,21 @@ def _fail(message: str, code: int = EXIT_USAGE):
     sys.exit(code)
 
 
+def _bug_report() -> str:
+    """The line an unexpected exception's traceback ends with: whose fault, and what to do."""
+    from hypermpc import __version__
+
+    return (f"This is a bug in hypermpc {__version__}, not a mistake in the input: please "
+            "report it on the project's issue tracker with the command and the traceback "
+            "above.")
+
+
 def _user_errors(fn):
-    """One line and a non-zero exit for every user error instead of a traceback."""
+    """One line and a non-zero exit for a user error (:class:`~hypermpc.errors.UserError`,
+    a ``DataWarning`` under ``--strict``, a full disk), exit 3 for a diverged training; any
+    other exception is a bug in hypermpc and keeps its traceback, which ends with the line
+    of :func:`_bug_report` (an exception note, so an in-process caller gets the exception
+    itself)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -52,21 +65,15 @@ def _user_errors(fn):
 
     @functools.wraps(fn)
     def reported(*args, **kwargs):
-        from hypermpc._io import LockedError
-        from hypermpc._refs import ObjectReferenceError
-        from hypermpc.data import DataError, DataWarning
-        from hypermpc.experiment import ChoiceError
-        from hypermpc.experiment.executors import ExecutorUnavailable
-        from hypermpc.models import ModelError
-        from hypermpc.training.checkpoint import CheckpointError
+        from hypermpc.data import DataWarning
+        from hypermpc.errors import UserError
         from hypermpc.training.trainer import TrainingDiverged
 
         try:
             return wrapper(*args, **kwargs)
         except TrainingDiverged as exc:
             _fail(str(exc), EXIT_DIVERGED)
-        except (DataError, DataWarning, CheckpointError, LockedError, ChoiceError, ModelError,
-                ObjectReferenceError, ExecutorUnavailable, ValueError) as exc:
+        except (UserError, DataWarning) as exc:
             _fail(str(exc))
         except MemoryError:
             _fail("out of memory; ask for less (fewer --episodes, a smaller preset)")
@@ -75,6 +82,11 @@ def _user_errors(fn):
             advice = ("free some space or choose another --out" if exc.errno == errno.ENOSPC
                       else "check the path and its permissions")
             _fail(f"{where}{exc.strerror or exc}; {advice}")
+        except (click.ClickException, click.exceptions.Abort, click.exceptions.Exit):
+            raise  # click's own: usage errors and exits, which click prints
+        except Exception as exc:
+            exc.add_note(_bug_report())
+            raise
 
     return reported
 
@@ -175,9 +187,8 @@ class SystemCommand(click.Command):
         return None
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        from hypermpc._refs import ObjectReferenceError
+        from hypermpc.errors import UserError
         from hypermpc.experiment import ChoiceError, get_system
-        from hypermpc.models import ModelError
 
         token = self._system_token(args)
         system = None
@@ -187,7 +198,7 @@ class SystemCommand(click.Command):
             except ChoiceError as exc:
                 if not any(a in ("-h", "--help") for a in args):
                     raise click.UsageError(str(exc), ctx) from None
-            except (ModelError, ObjectReferenceError) as exc:  # a user's file, found but broken
+            except UserError as exc:  # a user's file, found but broken
                 _fail(str(exc))
         ctx.meta["system"] = system
         ctx.meta["system_params"] = self.system_params(system)

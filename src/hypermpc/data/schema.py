@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hypermpc._io import atomic_write
+from hypermpc.errors import UserError
 
 if TYPE_CHECKING:
     from hypermpc.models import DynamicsModel
@@ -50,8 +51,12 @@ SCHEMA_FILE_NAMES = ("schema.json", "schema.toml")
 _KIND_LABEL = {"states": "state", "controls": "control", "extras": "extra"}
 
 
-class DataError(ValueError):
-    """A dataset or schema is malformed; the message says where and what to do."""
+class DataError(UserError, ValueError):
+    """A dataset, schema, log or split file is malformed or does not fit the run.
+
+    Raised while data are read and checked; the message names the file, column, row or
+    episode and what to do. The user fixes the data (or picks the right folder).
+    """
 
 
 class DataWarning(UserWarning):

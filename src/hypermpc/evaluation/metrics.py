@@ -7,6 +7,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from hypermpc.data import DataError
+
 __all__ = ["PredictionMetrics", "prediction_metrics", "improvement_pct", "paired_win_rate"]
 
 
@@ -54,7 +56,7 @@ def prediction_metrics(window_errors: np.ndarray, predicted: np.ndarray, target:
     """
     window_errors = np.asarray(window_errors, dtype=float)
     if window_errors.size == 0:
-        raise ValueError("no test windows to evaluate; use more or longer test episodes")
+        raise DataError("no test windows to evaluate; use more or longer test episodes")
     mean = float(np.mean(window_errors))
     rmse = np.sqrt(np.mean((np.asarray(predicted) - np.asarray(target)) ** 2, axis=(0, 1)))
     return PredictionMetrics(

@@ -21,6 +21,8 @@ import warnings
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from hypermpc.errors import ConfigError, UserError
+
 __all__ = ["default_workers", "Executor", "ProcessExecutor", "RayExecutor", "ExecutorUnavailable",
            "make_executor", "EXECUTORS", "run_timed"]
 
@@ -32,9 +34,10 @@ def default_workers() -> int:
     return min(2, os.cpu_count() or 1)
 
 
-class ExecutorUnavailable(RuntimeError):
+class ExecutorUnavailable(UserError, RuntimeError):
     """The executor asked for cannot start (its extra is not installed, no cluster at the
-    address); the message says how to fix it."""
+    address); the message says how to fix it (install the extra, start a cluster, correct
+    ``--address``)."""
 
 
 class Executor(Protocol):
@@ -114,7 +117,7 @@ class ProcessExecutor:
 
     def __init__(self, workers: int, pin: bool = True) -> None:
         if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
+            raise ConfigError(f"workers must be >= 1, got {workers}")
         self._workers = workers
         cores = _cores()
         self._cores = cores if pin and 1 < workers <= len(cores) else ()
@@ -185,7 +188,7 @@ class RayExecutor:
     def __init__(self, address: str | None = None, *, num_cpus: int | None = None,
                  max_retries: int = 2, train_gpus: float = 0.0) -> None:
         if not train_gpus >= 0:
-            raise ValueError(f"train_gpus must be >= 0, got {train_gpus}")
+            raise ConfigError(f"train_gpus must be >= 0, got {train_gpus}")
         try:
             import ray
         except ImportError as exc:
@@ -279,9 +282,9 @@ def make_executor(name: str = "process", *, workers: int | None = None,
     """
     if name == "process":
         if address is not None or train_gpus:
-            raise ValueError("--address and --train-gpus are for --executor ray")
+            raise ConfigError("--address and --train-gpus are for --executor ray")
         return ProcessExecutor(default_workers() if workers is None else workers)
     if name == "ray":
         return RayExecutor(address, num_cpus=workers if address is None else None,
                            train_gpus=train_gpus)
-    raise ValueError(f"unknown executor {name!r}; choose one of {', '.join(EXECUTORS)}")
+    raise ConfigError(f"unknown executor {name!r}; choose one of {', '.join(EXECUTORS)}")

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from hypermpc._refs import ObjectReferenceError, load_object, normalise_reference
+from hypermpc.errors import UserError
 from hypermpc.models._base import DynamicsModel
 
 __all__ = ["MODELS", "ModelError", "register_model", "get_model", "model_reference",
@@ -21,8 +22,15 @@ MODELS: dict[str, DynamicsModel] = {}
 _SOURCES: dict[str, str] = {}
 
 
-class ModelError(LookupError):
-    """A model name or reference that cannot be resolved, or a model that does not match."""
+class ModelError(UserError, LookupError):
+    """A model name or reference that cannot be resolved, or a model that does not match.
+
+    Raised when a model is looked up or loaded (:func:`get_model`, :func:`resolve_model`,
+    :func:`check_model`): an unknown name, a reference that names no ``DynamicsModel``, a
+    user's dynamics that raise or return the wrong shape, a model that changed since a run
+    was written. The message says which; the user fixes the name or the model's file, or
+    retrains.
+    """
 
 
 def _user_frames(exc: BaseException) -> str:

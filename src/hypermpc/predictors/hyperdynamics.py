@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hypermpc.errors import ConfigError
 from hypermpc.models import DynamicsModel
 from hypermpc.predictors._base import (
     Frozen,
@@ -42,7 +43,7 @@ class HyperDynamicsPredictor(Predictor):
                  theta_base: np.ndarray, *, gru_size: int, mlp_width: int, mlp_layers: int = 2,
                  key: jax.Array):
         if mlp_layers < 1:
-            raise ValueError(f"mlp_layers must be >= 1, got {mlp_layers}")
+            raise ConfigError(f"mlp_layers must be >= 1, got {mlp_layers}")
         self.model = model
         self.normaliser = normaliser
         keys = jax.random.split(key, mlp_layers + 1)

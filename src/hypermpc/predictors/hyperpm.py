@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hypermpc.bspline import fit_matrix
+from hypermpc.errors import ConfigError
 from hypermpc.models import DynamicsModel
 from hypermpc.predictors._base import (
     Frozen,
@@ -139,15 +140,15 @@ class HyperPMPredictor(Predictor):
                  use_planned_controls: bool = True, key: jax.Array,
                  observer: ObserverPredictor | None = None):
         if not 0 < delta_max:
-            raise ValueError(f"delta_max must be > 0, got {delta_max}")
+            raise ConfigError(f"delta_max must be > 0, got {delta_max}")
         if sigma_robust < 0:
-            raise ValueError(f"sigma_robust must be >= 0, got {sigma_robust}")
+            raise ConfigError(f"sigma_robust must be >= 0, got {sigma_robust}")
         n, nu = n_control_points, model.nu
         self.varying = model.varying_indices
         P = len(self.varying)
         if P == 0:
-            raise ValueError(f"model {model.name!r} has no parameter that may vary; HyperPM "
-                             "needs at least one (Parameter(varies=True))")
+            raise ConfigError(f"model {model.name!r} has no parameter that may vary; HyperPM "
+                              "needs at least one (Parameter(varies=True))")
         self.model = model
         self.n_control_points = n
         self.delta_max = float(delta_max)
@@ -172,8 +173,8 @@ class HyperPMPredictor(Predictor):
         self.learnable = Frozen(model.learnable_mask)
         self.additive = Frozen(model.additive_mask[list(self.varying)])
         if observer is not None and not self.additive.value.any():
-            raise ValueError(f"model {model.name!r} has no additive varying parameter for the "
-                             "observer to centre on")
+            raise ConfigError(f"model {model.name!r} has no additive varying parameter for the "
+                              "observer to centre on")
         self.observer = observer
 
     @property

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hypermpc.errors import ConfigError
 from hypermpc.models import DynamicsModel
 from hypermpc.models.residual import ResidualSpec, residual_model
 from hypermpc.predictors._base import HistoryNormaliser, Predictor
@@ -57,7 +58,7 @@ class ObserverConfig:
 
     def __post_init__(self) -> None:
         if self.samples < 1:
-            raise ValueError(f"samples must be >= 1, got {self.samples}")
+            raise ConfigError(f"samples must be >= 1, got {self.samples}")
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,7 @@ class HyperPMConfig:
         if isinstance(self.observer, dict):  # read back from config.json
             object.__setattr__(self, "observer", ObserverConfig(**self.observer))
         if self.n_control_points < 1:
-            raise ValueError(f"n_control_points must be >= 1, got {self.n_control_points}")
+            raise ConfigError(f"n_control_points must be >= 1, got {self.n_control_points}")
 
 
 @dataclass(frozen=True)
@@ -128,15 +129,15 @@ class PredictorSpec:
 
     def __post_init__(self) -> None:
         if self.mode not in ("single", "long"):
-            raise ValueError(f"mode must be 'single' or 'long', got {self.mode!r}")
+            raise ConfigError(f"mode must be 'single' or 'long', got {self.mode!r}")
         if self.batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+            raise ConfigError(f"batch_size must be >= 1, got {self.batch_size}")
         if self.n_reg < 0:
-            raise ValueError(f"n_reg must be >= 0, got {self.n_reg}")
+            raise ConfigError(f"n_reg must be >= 0, got {self.n_reg}")
         if self.residual is not None and (self.init_from is None or isinstance(
                 self.architecture, ResidualConfig | type(None))):
-            raise ValueError(f"{self.name}: residual= needs a HyperPM or HyperDynamics "
-                             "architecture and init_from naming the trained res run")
+            raise ConfigError(f"{self.name}: residual= needs a HyperPM or HyperDynamics "
+                              "architecture and init_from naming the trained res run")
 
     @property
     def kind(self) -> str:
@@ -223,8 +224,8 @@ def _observer(config: ObserverConfig, model, theta, sample_time, name: str
 def _build(spec, model, normaliser, horizon, theta_init, key, sample_time) -> Predictor:
     if spec.residual is not None:
         if theta_init is None:
-            raise ValueError(f"{spec.name}: predicting on the residual model needs the trained "
-                             f"{spec.init_from!r} run's parameters (theta_init / --init)")
+            raise ConfigError(f"{spec.name}: predicting on the residual model needs the trained "
+                              f"{spec.init_from!r} run's parameters (theta_init / --init)")
         full = np.asarray(theta_init, dtype=float)
         n = model.n_params
         model = residual_model(model, full[:n], _residual_spec(spec.residual, normaliser, key),

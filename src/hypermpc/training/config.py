@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hypermpc.errors import ConfigError
+
 __all__ = ["TrainConfig"]
 
 
@@ -37,10 +39,10 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
-            raise ValueError(f"epochs must be >= 1, got {self.epochs}")
+            raise ConfigError(f"epochs must be >= 1, got {self.epochs}")
         if not self.lr > 0:
-            raise ValueError(f"lr must be > 0, got {self.lr}")
+            raise ConfigError(f"lr must be > 0, got {self.lr}")
         if self.clip_mode not in ("global_norm", "value", "none"):
-            raise ValueError(f"clip_mode must be global_norm, value or none, got {self.clip_mode}")
+            raise ConfigError(f"clip_mode must be global_norm, value or none, got {self.clip_mode}")
         if self.lr_schedule not in ("constant", "cosine"):
-            raise ValueError(f"lr_schedule must be constant or cosine, got {self.lr_schedule}")
+            raise ConfigError(f"lr_schedule must be constant or cosine, got {self.lr_schedule}")

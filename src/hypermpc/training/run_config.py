@@ -16,6 +16,7 @@ import numpy as np
 
 from hypermpc._io import atomic_write_json, read_json
 from hypermpc.data import DataError, DatasetSchema
+from hypermpc.errors import UserError
 from hypermpc.models import DynamicsModel, ModelError, resolve_model
 from hypermpc.models.registry import model_signature
 from hypermpc.predictors import HistoryNormaliser, PredictorSpec
@@ -28,8 +29,13 @@ FORMAT_VERSION = 2
 """Version of the run-directory layout this hypermpc writes and reads (1: before 0.2)."""
 
 
-class CheckpointError(RuntimeError):
-    """A run directory is missing files, is corrupt, or was written by something else."""
+class CheckpointError(UserError, RuntimeError):
+    """A run directory is missing files, is corrupt, or was written by something else.
+
+    Raised when a run is read (its configuration, history or weights) or before one is
+    written over; the message names the file and says whether to retrain, ``--resume`` or
+    ``--overwrite``.
+    """
 
 
 @dataclass(frozen=True)

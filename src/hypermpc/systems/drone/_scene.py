@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hypermpc.errors import ConfigError
 from hypermpc.systems._physics import check_positive as _check_positive
 
 __all__ = [
@@ -152,12 +153,12 @@ class Rope:
     def __post_init__(self) -> None:
         if (isinstance(self.segments, bool) or not isinstance(self.segments, numbers.Integral)
                 or self.segments < 1):
-            raise ValueError(f"Rope.segments must be an integer >= 1, got {self.segments!r}")
+            raise ConfigError(f"Rope.segments must be an integer >= 1, got {self.segments!r}")
         _check_positive("Rope.mass_fraction", self.mass_fraction, allow_zero=True)
         if (self.segments > 1) != (self.mass_fraction > 0):
-            raise ValueError(f"a Rope of {self.segments} segment(s) needs mass_fraction "
-                             f"{'> 0 (its beads need mass)' if self.segments > 1 else '0'}, "
-                             f"got {self.mass_fraction!r}")
+            raise ConfigError(f"a Rope of {self.segments} segment(s) needs mass_fraction "
+                              f"{'> 0 (its beads need mass)' if self.segments > 1 else '0'}, "
+                              f"got {self.mass_fraction!r}")
 
 
 TENDON = Rope()
@@ -178,14 +179,14 @@ def as_rope(rope: str | Rope) -> Rope:
         return rope
     if isinstance(rope, str) and rope in _ROPES:
         return _ROPES[rope]
-    raise ValueError(f"rope must be 'tendon', 'chain' or a Rope, got {rope!r}")
+    raise ConfigError(f"rope must be 'tendon', 'chain' or a Rope, got {rope!r}")
 
 
 def _check_rope_length(length: float) -> None:
     _check_positive("rope_length", length)
     if length < _MIN_ROPE_LENGTH:
-        raise ValueError(f"rope_length must be >= {_MIN_ROPE_LENGTH} m, got {length!r} (use "
-                         "0.01 m for a payload that moves with the vehicle)")
+        raise ConfigError(f"rope_length must be >= {_MIN_ROPE_LENGTH} m, got {length!r} (use "
+                          "0.01 m for a payload that moves with the vehicle)")
 
 
 def rope_nodes(rope: Rope) -> list[str]:
@@ -218,7 +219,7 @@ def build_drone_xml(rope_length: float = 1.0, rope: str | Rope = "tendon",
         sensor ``rope_tension`` (the first segment's limit force).
 
     Raises:
-        ValueError: for a non-positive step, mass or length.
+        ConfigError: for a non-positive step, mass or length.
     """
     rope = as_rope(rope)
     _check_positive("timestep", timestep)

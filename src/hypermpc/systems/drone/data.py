@@ -41,6 +41,7 @@ import numpy as np
 
 from hypermpc import bspline
 from hypermpc.data import DatasetSchema, Episode, save_dataset
+from hypermpc.errors import ConfigError
 from hypermpc.systems.drone.sim import (
     ALLOCATION,
     GRAVITY,
@@ -231,27 +232,27 @@ def generate_episodes(n_episodes: int, seed: int, *, rope_length: float = 1.0,
         kp_vz) and ``redraws [E]`` (how often each episode was redrawn).
 
     Raises:
-        ValueError: for a bad argument. RuntimeError: if episodes keep leaving the range.
+        ConfigError: for a bad argument. RuntimeError: if episodes keep leaving the range.
     """
     if isinstance(n_episodes, bool) or int(n_episodes) != n_episodes or n_episodes < 1:
-        raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
+        raise ConfigError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
     if not (isinstance(episode_s, int | float) and math.isfinite(episode_s) and episode_s > 0):
-        raise ValueError(f"episode_s must be a finite number > 0 s, got {episode_s!r}")
+        raise ConfigError(f"episode_s must be a finite number > 0 s, got {episode_s!r}")
     n_threads = (os.cpu_count() or 1) if n_threads is None else n_threads
     if isinstance(n_threads, bool) or int(n_threads) != n_threads or n_threads < 1:
-        raise ValueError(f"n_threads must be an integer >= 1, got {n_threads!r}")
+        raise ConfigError(f"n_threads must be an integer >= 1, got {n_threads!r}")
     simulator = dict(rope_length=rope_length, rope=rope, timestep=timestep,
                      sample_time=sample_time, payload_mass=payload_mass)
     check = DroneSimulator(**simulator)  # validates the rest before any thread starts
     hover = GRAVITY * float(check.model.body_mass.sum()) / 4
     if hover > 0.75 * MAX_THRUST:
-        raise ValueError(f"payload_mass {payload_mass!r} kg is too heavy: hovering takes "
-                         f"{hover:.1f} N per motor, more than 75 % of the {MAX_THRUST} N a motor "
-                         "gives, and the controller needs the rest to steer")
+        raise ConfigError(f"payload_mass {payload_mass!r} kg is too heavy: hovering takes "
+                          f"{hover:.1f} N per motor, more than 75 % of the {MAX_THRUST} N a motor "
+                          "gives, and the controller needs the rest to steer")
     n_samples = round(episode_s / sample_time)
     if n_samples < 2:
-        raise ValueError(f"episode_s {episode_s!r} s must span at least 2 samples of "
-                         f"{sample_time!r} s")
+        raise ConfigError(f"episode_s {episode_s!r} s must span at least 2 samples of "
+                          f"{sample_time!r} s")
     n_episodes = int(n_episodes)
 
     rng = np.random.default_rng(seed)

@@ -15,6 +15,7 @@ import numpy as np
 
 from hypermpc import bspline
 from hypermpc.data import DatasetSchema, Episode, save_dataset
+from hypermpc.errors import ConfigError
 from hypermpc.systems.pendulum.sim import (
     DQ0_MAX,
     PendulumSimulator,
@@ -102,23 +103,23 @@ def generate_episodes(n_episodes: int, seed: int, backlash_deg: float | None = 1
         ``contact`` (1.0 when the gears touch). Row ``i`` is the state at ``t_i``.
     """
     if int(n_episodes) != n_episodes or n_episodes < 1:
-        raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
+        raise ConfigError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
     _check_positive("episode_s", episode_s)
     _check_positive("u_max", u_max)
     if int(bang_bang_episodes) != bang_bang_episodes or bang_bang_episodes < 0:
-        raise ValueError(f"bang_bang_episodes must be an integer >= 0, got "
-                         f"{bang_bang_episodes!r}")
+        raise ConfigError(f"bang_bang_episodes must be an integer >= 0, got "
+                          f"{bang_bang_episodes!r}")
     if int(n_control_points) != n_control_points or n_control_points < 2:
-        raise ValueError(f"n_control_points must be an integer >= 2, got {n_control_points!r}")
+        raise ConfigError(f"n_control_points must be an integer >= 2, got {n_control_points!r}")
     n_samples = round(episode_s / sample_time)
     if n_samples < 2:
-        raise ValueError(f"episode_s {episode_s!r} s must span at least 2 samples of "
-                         f"{sample_time!r} s")
+        raise ConfigError(f"episode_s {episode_s!r} s must span at least 2 samples of "
+                          f"{sample_time!r} s")
     _substeps(sample_time, timestep)
     build_pendulum_xml(backlash_deg, timestep, **physics)  # validate before the threads
     n_threads = (os.cpu_count() or 1) if n_threads is None else n_threads
     if int(n_threads) != n_threads or n_threads < 1:
-        raise ValueError(f"n_threads must be an integer >= 1, got {n_threads!r}")
+        raise ConfigError(f"n_threads must be an integer >= 1, got {n_threads!r}")
     n_spline = int(n_episodes)
     n_episodes = n_spline + int(bang_bang_episodes)
     _check_memory(n_episodes, n_samples)
@@ -163,9 +164,9 @@ def _check_memory(n_episodes: int, n_samples: int) -> None:
     except (ValueError, OSError):  # not every platform reports it
         return
     if needed > available:
-        raise ValueError(f"{n_episodes} episodes of {n_samples} samples need about "
-                         f"{needed / 2**30:.1f} GiB of memory, {available / 2**30:.1f} GiB are "
-                         "free; generate fewer episodes (or several datasets)")
+        raise ConfigError(f"{n_episodes} episodes of {n_samples} samples need about "
+                          f"{needed / 2**30:.1f} GiB of memory, {available / 2**30:.1f} GiB are "
+                          "free; generate fewer episodes (or several datasets)")
 
 
 def generate_pendulum_data(out_dir: str | Path, n_episodes: int = 360, seed: int = 0, *,

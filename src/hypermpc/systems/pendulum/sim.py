@@ -29,6 +29,7 @@ import math
 import mujoco
 import numpy as np
 
+from hypermpc.errors import ConfigError
 from hypermpc.mpc.closed_loop import Plant
 from hypermpc.systems._physics import check_positive as _check_positive
 from hypermpc.systems._physics import substeps as _substeps
@@ -123,7 +124,7 @@ def build_pendulum_xml(backlash_deg: float | None = 15.0, timestep: float = 1e-4
         The MJCF XML string, with joints ``motor`` (and ``backlash``) and actuator ``motor``.
 
     Raises:
-        ValueError: for a non-positive size, mass or step, or when ``damping·timestep`` is
+        ConfigError: for a non-positive size, mass or step, or when ``damping·timestep`` is
             too large for RK4 on the motor's rotor inertia (reduce the timestep).
     """
     _check_positive("timestep", timestep)
@@ -136,9 +137,9 @@ def build_pendulum_xml(backlash_deg: float | None = 15.0, timestep: float = 1e-4
     if backlash_deg is not None:
         _check_positive("backlash_deg", backlash_deg)
         if backlash_deg >= 180.0:
-            raise ValueError(f"backlash_deg must be < 180 degrees, got {backlash_deg!r}")
+            raise ConfigError(f"backlash_deg must be < 180 degrees, got {backlash_deg!r}")
         if damping * timestep / motor_inertia > _RK4_STABILITY_MARGIN:
-            raise ValueError(
+            raise ConfigError(
                 f"timestep {timestep:g} s is too long for damping {damping:g} N m s/rad: "
                 f"the motor side's time constant I_m/b = {motor_inertia / damping:.3g} s "
                 f"makes RK4 unstable; use timestep <= "
