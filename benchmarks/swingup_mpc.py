@@ -33,8 +33,7 @@ CONFIGS = {"n350": {}, "coarse60": {"coarse_nodes": 60}, "coarse40": {"coarse_no
 def episodes(config: SwingUpConfig, n_episodes: int) -> dict:
     """``summarise`` of ``n_episodes`` swing-ups of the task's own MPC with nominal θ."""
     task = SwingUp(config)
-    method, options = task.solver_options()
-    solver = build_solver(task.ocp(), method, **options)
+    solver = build_solver(task.ocp(), options=task.solver_options())
     theta = np.tile(PENDULUM.nominal, (solver.ocp.n_nodes, 1))
     controller = HyperMPC(solver, lambda *_: theta, history_length=5, planned_length=20,
                           sample_time=config.dt, nu=1, plan_controls=task.plan_controls)

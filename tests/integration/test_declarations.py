@@ -8,6 +8,7 @@ import pytest
 
 from hypermpc.experiment import get_system
 from hypermpc.models.residual import residual_model
+from hypermpc.mpc import IpoptOptions, RTIOptions, SQPOptions
 from hypermpc.predictors import HistoryNormaliser, build_predictor
 from hypermpc.predictors.specs import _residual_spec
 
@@ -76,7 +77,7 @@ def test_every_task_builds_its_ocp_for_every_controller(name):
             for model in models.values():
                 ocp = task.ocp(model)
                 assert ocp.n_nodes >= 1 and ocp.n_params == model.n_params, model.name
-            method, options = task.solver_options()
-            assert method in ("rti", "sqp", "ipopt") and isinstance(options, dict)
+            options = task.solver_options()
+            assert isinstance(options, RTIOptions | SQPOptions | IpoptOptions), options
             for controller in task_decl.controllers:  # names the experiment can run
                 assert controller in preset.names or task_decl.oracle(controller)

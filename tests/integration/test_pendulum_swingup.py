@@ -121,8 +121,7 @@ def test_the_qp_condensing_is_a_swing_up_setting():
     """``qp_cond_n`` reaches the QP: "auto" is ⌈N/8⌉ stages, None no condensing."""
     for setting, stages in (("auto", 4), (None, 0), (10, 10)):
         task = SwingUp(replace(TINY, qp_cond_n=setting))
-        method, options = task.solver_options()
-        direct = build_solver(task.ocp(), method, **options)._backend.direct
-        if direct is None:
+        solver = build_solver(task.ocp(), options=task.solver_options())
+        if solver.qp_interface != "direct":
             pytest.skip("HPIPM's direct interface is not built here (no C compiler)")
-        assert direct.cond_n == stages
+        assert solver._backend.qp.cond_n == stages

@@ -266,16 +266,16 @@ def _swing_qps(qp_options=None, steps=40):
               x_lower=[-np.inf, -np.inf, -1.0], x_upper=[np.inf, np.inf, 1.0])
     options = {} if qp_options is None else {"qp_options": qp_options}
     solver = build_solver(ocp, "rti", qp_interface="casadi", **options)  # its own QP object
-    backend = solver._backend
+    qp = solver._backend.qp  # the CasADi interface's QP: its linearisation and conic
     x, theta, residuals = np.array([0.3, 0.0, 0.0]), PENDULUM_MPC.nominal, []
     for _ in range(steps):
         w = solver._pack(solver.last_plan.shifted() if solver.last_plan else solver.cold_start(x))
         z = np.concatenate([w, x, solver._theta_vector(theta), solver._x_ref_vector(X_REF_UP)])
-        h, g, a, lba, uba, lower, upper, _ = backend.linearise(z)
+        h, g, a, lba, uba, lower, upper, _ = qp.linearisation(z)
         plan, status = solver.solve(x, theta, X_REF_UP)
-        sol = backend.qp(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lower, ubx=upper)
+        sol = qp.qp(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lower, ubx=upper)
         residuals.append(kkt_residual(h, g, a, lba, uba, lower, upper, sol["x"], sol["lam_a"],
-                                       sol["lam_x"], backend.inf))
+                                       sol["lam_x"], qp.inf))
         x = plan.x[1]
     return np.array(residuals)
 
@@ -296,7 +296,7 @@ def test_unconverged_qp_step_is_a_failure_unless_accepted():
         x0, theta, X_REF_UP)
     assert not status.success and "KKT residual" in status.message, status
     assert status.inexact_qp == 0 and status.qp_retries == 0
-    residual = float(status.message.split("KKT residual ")[1].rstrip(")"))
+    residual = status.kkt_residual
     loose = build_solver(ocp, "rti", qp_options=two_iterations, qp_accept_tol=2 * residual,
                          qp_retry=False)
     plan, status = loose.solve(x0, theta, X_REF_UP)

@@ -1,14 +1,19 @@
 """HPIPM called directly: the same steps as through CasADi, native soft bounds, condensing."""
 
+import ctypes
+import ctypes.util
+import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import assert_close
 from test_mpc import X_REF_UP, _pendulum_ocp, _speed_limited
 
+from hypermpc.errors import ConfigError
 from hypermpc.models import PENDULUM_MPC, QUADROTOR
-from hypermpc.mpc import build_solver, graded_intervals
+from hypermpc.mpc import _hpipm, _hpipm_probe, build_solver, graded_intervals
 from hypermpc.mpc._backends import auto_cond_n
 from hypermpc.mpc._hpipm import library
 from hypermpc.systems.drone.tracking import Tracking, TrackingConfig
@@ -109,7 +114,7 @@ def test_direct_interface_budget_retry_and_acceptance():
     _, status = build_solver(ocp, "rti", qp_options=two, qp_retry=False).solve(
         x0, theta, X_REF_UP)
     assert not status.success and "KKT residual" in status.message, status
-    residual = float(status.message.split("KKT residual ")[1].rstrip(")"))
+    residual = status.kkt_residual
     plan, status = build_solver(ocp, "rti", qp_options=two, qp_retry=False,
                                 qp_accept_tol=2 * residual).solve(x0, theta, X_REF_UP)
     assert status.success and status.inexact_qp == 1 and np.isfinite(plan.x).all(), status
@@ -167,3 +172,43 @@ def test_soft_bound_trades_the_violation_against_the_cost_as_the_penalty_says():
     assert_close(direct.u, ipopt.u, atol=1e-6, rtol=0)
     # violated by a traded-off amount: less than the dynamics allow (+0.05 per interval)
     assert 0.1 < direct.x[:, 1].max() - 1.0 < 0.2
+
+
+@pytest.fixture
+def fresh_library():
+    """The interface loaded (and probed) again, before and after the test."""
+    _hpipm._library.cache_clear()
+    yield
+    _hpipm._library.cache_clear()
+
+
+def test_a_mismatched_declaration_falls_back_to_casadi_with_a_warning(monkeypatch,
+                                                                       fresh_library):
+    class Wider(ctypes.Structure):  # a declaration that disagrees with the C side's struct
+        _fields_ = [*_hpipm.HmProblem._fields_, ("extra", ctypes.c_double)]
+
+    monkeypatch.setattr(_hpipm, "HmProblem", Wider)
+    ocp = _pendulum_ocp()
+    with pytest.warns(_hpipm.HpipmInterfaceWarning, match="does not match"):
+        solver = build_solver(ocp, "rti")
+    assert solver.qp_interface == "casadi"
+    plan, status = solver.solve(np.array([0.2, 0.5, 0.0]), PENDULUM_MPC.nominal, X_REF_UP)
+    assert status.success and np.isfinite(plan.x).all(), status
+    with pytest.raises(ConfigError, match="the C structs are"):
+        build_solver(ocp, "rti", qp_interface="direct")
+
+
+def test_the_probe_solves_a_known_qp_and_rejects_a_wrong_answer(monkeypatch, tmp_path):
+    lib, _ = library()
+    copy = tmp_path / "interface.so"  # no marker beside it: the self-test runs
+    shutil.copy(lib._name, copy)
+    assert _hpipm.probe(copy) == "" and Path(f"{copy}.probed").exists()
+    # the self-test compares HPIPM's step with NumPy's KKT solution: a wrong one is caught
+    assert _hpipm_probe.main([str(copy)]) == 0
+    wrong = _hpipm_probe.expected_step() + 1e-6
+    monkeypatch.setattr(_hpipm_probe, "expected_step", lambda: wrong)
+    assert _hpipm_probe.main([str(copy)]) == 1
+    # a library without the interface's entry points, or of another layout version
+    assert "entry points" in _hpipm.probe(Path(ctypes.util.find_library("m") or "libm.so.6"))
+    monkeypatch.setattr(_hpipm, "ABI", _hpipm.ABI + 1)
+    assert "layout version" in _hpipm.probe(copy)

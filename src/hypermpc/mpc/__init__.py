@@ -8,6 +8,7 @@ from hypermpc.mpc.buffers import HistoryBuffer, planned_controls
 from hypermpc.mpc.controller import HyperMPC, PredictorParameters, StepInfo
 from hypermpc.mpc.grid import graded_intervals
 from hypermpc.mpc.ocp import OCP
+from hypermpc.mpc.options import IpoptOptions, QPInterface, RTIOptions, SQPOptions
 from hypermpc.mpc.solver import (
     METHODS,
     MPCSolveError,
@@ -16,7 +17,9 @@ from hypermpc.mpc.solver import (
     SolveStatus,
     build_solver,
 )
+from hypermpc.mpc.status import HpipmStatus, Status
 
 __all__ = ["HistoryBuffer", "planned_controls", "HyperMPC", "PredictorParameters", "StepInfo",
            "OCP", "graded_intervals", "Plan", "SolveStatus", "MPCSolveError",
-           "MPCSolver", "build_solver", "METHODS"]
+           "MPCSolver", "build_solver", "METHODS", "Status", "HpipmStatus", "RTIOptions",
+           "SQPOptions", "IpoptOptions", "QPInterface"]

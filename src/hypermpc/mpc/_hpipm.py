@@ -25,9 +25,12 @@ import ctypes
 import hashlib
 import os
 import subprocess
+import sys
 import tempfile
+import warnings
 from functools import lru_cache
 from pathlib import Path
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -36,7 +39,8 @@ from hypermpc.mpc._compile import cache_folder, compiler, native_library
 from hypermpc.mpc._linearise import build_stage_blocks
 from hypermpc.mpc.ocp import OCP
 
-__all__ = ["HpipmOcpQP", "library", "MODES", "BOUND_CLIP"]
+__all__ = ["HpipmOcpQP", "library", "probe", "HmProblem", "HmInfo", "StageBlocks", "QPStep",
+           "HpipmInterfaceWarning", "MODES", "BOUND_CLIP", "ABI"]
 
 MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
 """HPIPM's ``hpipm_mode`` values by the names CasADi's interface uses."""
@@ -48,6 +52,57 @@ interface clips at its ``inf`` option, 1e6 in :data:`~hypermpc.mpc._backends.HPI
 _SOURCE = Path(__file__).with_name("_hpipm_ocp.c")
 _FLAGS = ("-O2", "-fPIC", "-shared")
 
+ABI = 2
+"""The layout version of the C interface's structs (``HM_ABI`` in ``_hpipm_ocp.c``)."""
+
+_N_SETTINGS = 2  # the first attempt's IPM settings and the retry's
+_ptr, _i32, _f64 = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+
+
+class HmProblem(ctypes.Structure):
+    """``hm_problem`` of ``_hpipm_ocp.c``: what the C side needs to build the QP, by name."""
+
+    _fields_ = [("N", _i32), ("nx", _i32), ("nu", _i32), ("nv", _i32),
+                ("nbx", _i32), ("idx_x", _ptr), ("x_lo", _ptr), ("x_up", _ptr),
+                ("nbu", _i32), ("idx_u", _ptr), ("u_lo", _ptr), ("u_up", _ptr),
+                ("ns", _i32), ("soft_x", _ptr), ("soft_from", _i32),
+                ("soft_l1", _f64), ("soft_l2", _f64),
+                ("mode", _i32 * _N_SETTINGS), ("iter_max", _i32 * _N_SETTINGS),
+                ("N2", _i32)]
+
+
+class HmInfo(ctypes.Structure):
+    """``hm_info``: what one solve reports besides the step."""
+
+    _fields_ = [("status", _i32), ("iterations", _i32), ("res_stat", _f64),
+                ("res_eq", _f64), ("res_ineq", _f64), ("res_comp", _f64)]
+
+
+class StageBlocks(NamedTuple):
+    """The outputs of the stage-block function (``build_stage_blocks``), named."""
+
+    gaps: np.ndarray
+    jac: np.ndarray
+    grad: np.ndarray
+    hess: np.ndarray
+    grad_n: np.ndarray
+    hess_n: np.ndarray
+    checksum: np.ndarray
+
+
+class QPStep(NamedTuple):
+    """One solve of the direct interface."""
+
+    step: np.ndarray
+    status: int
+    residual: float
+    iterations: int
+
+
+class HpipmInterfaceWarning(RuntimeWarning):
+    """The compiled interface does not match the HPIPM library found (a CasADi wheel with
+    another HPIPM): the solver falls back to CasADi's HPIPM interface."""
+
 
 def library() -> tuple[ctypes.CDLL | None, str]:
     """``(the compiled interface, "")`` or ``(None, why it is unavailable)``."""
@@ -55,6 +110,64 @@ def library() -> tuple[ctypes.CDLL | None, str]:
     if cc is None:
         return None, "no C compiler (or HYPERMPC_COMPILE=0)"
     return _library(cc)
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    lib.hm_abi.restype = _i32
+    lib.hm_abi.argtypes = []
+    lib.hm_problem_size.restype = ctypes.c_size_t
+    lib.hm_problem_size.argtypes = []
+    lib.hm_info_size.restype = ctypes.c_size_t
+    lib.hm_info_size.argtypes = []
+    lib.hm_create.restype = _ptr
+    lib.hm_create.argtypes = [ctypes.POINTER(HmProblem)]
+    lib.hm_set.restype = None
+    lib.hm_set.argtypes = [_ptr] * 9
+    lib.hm_solve.restype = _i32
+    lib.hm_solve.argtypes = [_ptr, _i32, _ptr, ctypes.POINTER(HmInfo)]
+    lib.hm_free.restype = None
+    lib.hm_free.argtypes = [_ptr]
+
+
+def probe(path: Path, selftest: bool = True) -> str:
+    """Check a compiled interface against the declarations here; "" when it matches.
+
+    First in this process: the layout version and the sizes of both structs, as the C side
+    reports them, against :data:`ABI` and :class:`HmProblem`, :class:`HmInfo`.
+    Then, once per compiled library (a marker file beside it), in a separate interpreter so
+    that a mismatched HPIPM cannot take this one down: a small OCP QP through the whole
+    path (``hm_create``, ``hm_set``, ``hm_solve``, HPIPM's solver and getters) against its
+    solution by NumPy (``_hpipm_probe.py``). A mismatch returns why.
+    """
+    try:
+        lib = ctypes.CDLL(str(path))
+        lib.hm_abi.restype = _i32
+        lib.hm_problem_size.restype = lib.hm_info_size.restype = ctypes.c_size_t
+        abi, sizes = lib.hm_abi(), (lib.hm_problem_size(), lib.hm_info_size())
+    except (OSError, AttributeError) as err:
+        return f"the interface's entry points are missing ({err})"
+    if abi != ABI:
+        return f"the interface's layout version is {abi}, this hypermpc declares {ABI}"
+    declared = (ctypes.sizeof(HmProblem), ctypes.sizeof(HmInfo))
+    if sizes != declared:
+        return (f"the C structs are {sizes[0]} and {sizes[1]} bytes, the declarations "
+                f"{declared[0]} and {declared[1]}")
+    if not selftest:
+        return ""
+    marker = Path(f"{path}.probed")
+    if marker.exists():
+        return ""
+    try:
+        run = subprocess.run([sys.executable, "-m", "hypermpc.mpc._hpipm_probe", str(path)],
+                             capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError) as err:
+        return f"the self-test could not run ({err})"
+    if run.returncode != 0:
+        last = (run.stdout + run.stderr).strip().splitlines()
+        return (f"the self-test against HPIPM failed (exit {run.returncode}: "
+                f"{last[-1] if last else 'no output'})")
+    marker.write_text("ok\n")
+    return ""
 
 
 @lru_cache(maxsize=4)
@@ -79,19 +192,17 @@ def _library(cc: str) -> tuple[ctypes.CDLL | None, str]:
                                 "-lhpipm", "-lm", f"-Wl,-rpath,{wheel}"],
                                check=True, capture_output=True, timeout=300)
                 os.replace(built, target)  # atomic: a concurrent build loads either copy
-        lib = ctypes.CDLL(str(target))
     except (OSError, subprocess.SubprocessError) as err:
         return None, f"building the HPIPM interface failed: {err}"
-    ptr, i32, f64 = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
-    lib.hm_create.restype = ptr
-    lib.hm_create.argtypes = [i32, i32, i32, i32, i32, ptr, ptr, ptr, i32, ptr, ptr, ptr,
-                              i32, ptr, i32, f64, f64, ptr, ptr, i32]
-    lib.hm_set.restype = None
-    lib.hm_set.argtypes = [ptr] * 9
-    lib.hm_solve.restype = i32
-    lib.hm_solve.argtypes = [ptr, i32, ptr, ptr]
-    lib.hm_free.restype = None
-    lib.hm_free.argtypes = [ptr]
+    mismatch = probe(target)
+    if mismatch:
+        why = f"the HPIPM interface does not match {wheel}: {mismatch}"
+        warnings.warn(f"{why}; using CasADi's HPIPM interface instead (slower, same steps). "
+                      "Please report it with your casadi version.", HpipmInterfaceWarning,
+                      stacklevel=2)
+        return None, why
+    lib = ctypes.CDLL(str(target))
+    _declare(lib)
     return lib, ""
 
 
@@ -183,49 +294,53 @@ class HpipmOcpQP:
         arrays = {"idx_x": idx_x.astype(np.int32), "x_lo": clip(ocp.x_lower[idx_x]),
                   "x_up": clip(ocp.x_upper[idx_x]), "idx_u": idx_u.astype(np.int32),
                   "u_lo": clip(ocp.u_lower[idx_u]), "u_up": clip(ocp.u_upper[idx_u]),
-                  "soft": np.asarray(ocp.soft_states, dtype=np.int32),
-                  "mode": np.array([MODES[m] for m, _ in settings], dtype=np.int32),
-                  "iter_max": np.array([int(i) for _, i in settings], dtype=np.int32)}
+                  "soft": np.asarray(ocp.soft_states, dtype=np.int32)}
         self._keep = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
         a = {k: v.ctypes.data for k, v in self._keep.items()}
         self.cond_n = 0 if cond_n is None or cond_n >= n else int(cond_n)
-        handle = lib.hm_create(n, nx, nu, nu + ns, len(idx_x), a["idx_x"], a["x_lo"],
-                               a["x_up"], len(idx_u), a["idx_u"], a["u_lo"], a["u_up"], ns,
-                               a["soft"], max(1, ocp.soft_from_node), float(ocp.soft_l1),
-                               float(ocp.soft_l2), a["mode"], a["iter_max"], self.cond_n)
+        problem = HmProblem(
+            N=n, nx=nx, nu=nu, nv=nu + ns, nbx=len(idx_x), idx_x=a["idx_x"], x_lo=a["x_lo"],
+            x_up=a["x_up"], nbu=len(idx_u), idx_u=a["idx_u"], u_lo=a["u_lo"], u_up=a["u_up"],
+            ns=ns, soft_x=a["soft"], soft_from=max(1, ocp.soft_from_node),
+            soft_l1=float(ocp.soft_l1), soft_l2=float(ocp.soft_l2),
+            mode=(_i32 * 2)(*[MODES[m] for m, _ in settings]),
+            iter_max=(_i32 * 2)(*[int(i) for _, i in settings]), N2=self.cond_n)
+        handle = lib.hm_create(ctypes.byref(problem))
         if not handle:
             raise MemoryError("HPIPM: out of memory building the QP")
         self._handle = handle
         self._finalizer = _Finalizer(lib, handle)
-        self.info = np.zeros(5)
+        self.info = HmInfo()
 
     def linearise(self, z: np.ndarray) -> bool:
         """Evaluate the stage blocks at ``z = [w, x0, θ, x_ref]``; False if not finite."""
-        outputs = self.blocks(z)
-        return bool(np.isfinite(outputs[6][0, 0]))
+        self.stage = StageBlocks(*self.blocks(z))
+        return bool(np.isfinite(self.stage.checksum[0, 0]))
 
-    def step(self, w: np.ndarray, x0: np.ndarray, which: int) -> tuple[np.ndarray, int, float]:
-        """One QP at the last :meth:`linearise`: ``(Δw, HPIPM status, relative residual)``.
+    def step(self, w: np.ndarray, x0: np.ndarray, which: int) -> QPStep:
+        """One QP at the last :meth:`linearise`, with the first settings (``which`` 0) or
+        the retry's (1).
 
-        ``which`` 0 solves with the first settings, 1 with the retry's. The residual is the
-        largest of HPIPM's stationarity residual over ``max(1, ‖gradient‖∞)`` and its
-        equality, inequality and complementarity residuals.
+        The residual (0 when HPIPM converged) is the largest of HPIPM's stationarity
+        residual over ``max(1, ‖gradient‖∞)`` and its equality, inequality and
+        complementarity residuals.
         """
-        gaps, jac, grad, hess, grad_n, hess_n, _ = self.blocks.outputs
+        b = self.stage
         w = np.ascontiguousarray(w, dtype=float)
         x0 = np.ascontiguousarray(x0, dtype=float)
-        self.lib.hm_set(self._handle, gaps.ctypes.data, jac.ctypes.data, grad.ctypes.data,
-                        hess.ctypes.data, grad_n.ctypes.data, hess_n.ctypes.data,
-                        w.ctypes.data, x0.ctypes.data)
+        self.lib.hm_set(self._handle, b.gaps.ctypes.data, b.jac.ctypes.data,
+                        b.grad.ctypes.data, b.hess.ctypes.data, b.grad_n.ctypes.data,
+                        b.hess_n.ctypes.data, w.ctypes.data, x0.ctypes.data)
         step = np.empty(self.n_w)
-        status = self.lib.hm_solve(self._handle, which, step.ctypes.data, self.info.ctypes.data)
+        info = self.info
+        status = self.lib.hm_solve(self._handle, which, step.ctypes.data, ctypes.byref(info))
         if status == 0:  # converged: its residual is not needed
-            return step, 0, 0.0
-        _, res_stat, res_eq, res_ineq, res_comp = self.info
-        scale = max(1.0, float(np.max(np.abs(grad), initial=0.0)),
-                    float(np.max(np.abs(grad_n), initial=0.0)))
-        residual = max(res_stat / scale, res_eq, res_ineq, res_comp)
-        return step, int(status), float(residual) if np.isfinite(residual) else np.inf
+            return QPStep(step, 0, 0.0, info.iterations)
+        scale = max(1.0, float(np.max(np.abs(b.grad), initial=0.0)),
+                    float(np.max(np.abs(b.grad_n), initial=0.0)))
+        residual = max(info.res_stat / scale, info.res_eq, info.res_ineq, info.res_comp)
+        return QPStep(step, int(status), float(residual) if np.isfinite(residual) else np.inf,
+                      info.iterations)
 
 
 class _Finalizer:

@@ -101,6 +101,35 @@ void d_part_cond_qp_cond(struct d_ocp_qp *qp, struct d_ocp_qp *qp2, void *arg, v
 #define PART_COND_STRUCT 256
 #define N_SETTINGS 2 /* the first attempt's IPM settings and the retry's */
 
+#define HM_ABI 2
+
+/* What hm_create needs, by name (idx_*, *_lo, *_up: the boxed states and controls and
+ * their bounds, finite or clipped; soft_x: the soft states, each among idx_x, soft from
+ * node soft_from >= 1 with the penalties soft_l1, soft_l2; mode, iter_max: the first
+ * attempt's and the retry's IPM settings, mode 0 speed_abs, 1 speed, 2 balance, 3 robust;
+ * N2: the partial-condensing horizon, 0 none). */
+typedef struct {
+    int N, nx, nu, nv;
+    int nbx;
+    const int *idx_x;
+    const double *x_lo, *x_up;
+    int nbu;
+    const int *idx_u;
+    const double *u_lo, *u_up;
+    int ns;
+    const int *soft_x;
+    int soft_from;
+    double soft_l1, soft_l2;
+    int mode[N_SETTINGS], iter_max[N_SETTINGS];
+    int N2;
+} hm_problem;
+
+/* What hm_solve reports besides the status: HPIPM's iterations and its largest residuals. */
+typedef struct {
+    int status, iterations;
+    double res_stat, res_eq, res_ineq, res_comp;
+} hm_info;
+
 typedef struct {
     int N, nx, nu, nv, nbx, nbu, ns, soft_from;
     int *dims; /* nx, nu, nbx, nbu, ns per stage: 5 (N + 1) */
@@ -140,17 +169,12 @@ void hm_free(hm_qp *h) {
     free(h);
 }
 
-/* Build the QP once. idx_x, x_lo, x_up: the nbx boxed states and their bounds (finite,
- * or clipped); idx_u, u_lo, u_up the same for the controls; soft_x: the ns soft states
- * (each among idx_x), soft from node soft_from (>= 1); soft_l1, soft_l2 their penalty;
- * mode, iter_max: the first attempt's and the retry's IPM settings (mode 0 speed_abs,
- * 1 speed, 2 balance, 3 robust); N2: partial-condensing horizon (0: none). Returns NULL
- * when memory runs out. */
-hm_qp *hm_create(int N, int nx, int nu, int nv, int nbx, const int *idx_x, const double *x_lo,
-                 const double *x_up, int nbu, const int *idx_u, const double *u_lo,
-                 const double *u_up, int ns, const int *soft_x, int soft_from,
-                 double soft_l1, double soft_l2, const int *mode, const int *iter_max,
-                 int N2) {
+/* Build the QP once (the fields of hm_problem, above). Returns NULL when memory runs out. */
+static hm_qp *hm_build(int N, int nx, int nu, int nv, int nbx, const int *idx_x,
+                       const double *x_lo, const double *x_up, int nbu, const int *idx_u,
+                       const double *u_lo, const double *u_up, int ns, const int *soft_x,
+                       int soft_from, double soft_l1, double soft_l2, const int *mode,
+                       const int *iter_max, int N2) {
     hm_qp *h = calloc(1, sizeof(hm_qp));
     if (!h) return NULL;
     h->N = N; h->nx = nx; h->nu = nu; h->nv = nv; h->nbx = nbx; h->nbu = nbu; h->ns = ns;
@@ -271,6 +295,19 @@ hm_qp *hm_create(int N, int nx, int nu, int nv, int nbx, const int *idx_x, const
         d_ocp_qp_ipm_ws_create(ipm_dim, h->arg[i], h->ws[i], ws_mem);
     }
     return h;
+}
+
+/* The interface's layout version: the Python side (hypermpc.mpc._hpipm) declares the same
+ * structs and checks this, and both sizes, when it loads the library. */
+int hm_abi(void) { return HM_ABI; }
+hsize hm_problem_size(void) { return sizeof(hm_problem); }
+hsize hm_info_size(void) { return sizeof(hm_info); }
+
+hm_qp *hm_create(const hm_problem *p) {
+    if (!p) return NULL;
+    return hm_build(p->N, p->nx, p->nu, p->nv, p->nbx, p->idx_x, p->x_lo, p->x_up, p->nbu,
+                    p->idx_u, p->u_lo, p->u_up, p->ns, p->soft_x, p->soft_from, p->soft_l1,
+                    p->soft_l2, p->mode, p->iter_max, p->N2);
 }
 
 /* Set the QP at the iterate w with the measured state x0 from the linearisation's blocks
@@ -394,10 +431,10 @@ static void hm_expand(hm_qp *h, double *step, double *u2, double *x, double *nex
     }
 }
 
-/* Solve with settings `which` (0 first attempt, 1 retry) and write the step Δw (the
- * layout of w) and info = [iterations, max residuals: stat, eq, ineq, comp]. Returns
- * HPIPM's status (0 solved, 1 iteration limit, 2 minimum step, 3 NaN). */
-int hm_solve(hm_qp *h, int which, double *step, double *info) {
+/* Solve with settings `which` (0 first attempt, 1 retry), write the step Δw (the layout of
+ * w) and fill info. Returns HPIPM's status (0 solved, 1 iteration limit, 2 minimum step,
+ * 3 NaN, 4 inconsistent equalities). */
+int hm_solve(hm_qp *h, int which, double *step, hm_info *info) {
     const int nx = h->nx;
     struct d_ocp_qp_ipm_ws *ws = h->ws[which];
     if (h->N2) {
@@ -409,11 +446,12 @@ int hm_solve(hm_qp *h, int which, double *step, double *info) {
     int status = 0, iter = 0;
     d_ocp_qp_ipm_get_status(ws, &status);
     d_ocp_qp_ipm_get_iter(ws, &iter);
-    info[0] = iter;
-    d_ocp_qp_ipm_get_max_res_stat(ws, info + 1);
-    d_ocp_qp_ipm_get_max_res_eq(ws, info + 2);
-    d_ocp_qp_ipm_get_max_res_ineq(ws, info + 3);
-    d_ocp_qp_ipm_get_max_res_comp(ws, info + 4);
+    info->status = status;
+    info->iterations = iter;
+    d_ocp_qp_ipm_get_max_res_stat(ws, &info->res_stat);
+    d_ocp_qp_ipm_get_max_res_eq(ws, &info->res_eq);
+    d_ocp_qp_ipm_get_max_res_ineq(ws, &info->res_ineq);
+    d_ocp_qp_ipm_get_max_res_comp(ws, &info->res_comp);
     for (int i = 0; i < nx; i++) step[i] = h->dx0[i];
     if (h->N2) {
         hm_expand(h, step, h->u2, h->x2, h->x2 + nx);

@@ -16,16 +16,17 @@ import abc
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from hypermpc.models import DynamicsModel
 from hypermpc.mpc.controller import HyperMPC, ParameterSource, PredictorParameters
 from hypermpc.mpc.ocp import OCP
+from hypermpc.mpc.options import SolverOptions
 from hypermpc.mpc.solver import Plan, build_solver
+from hypermpc.mpc.status import Status
 
-__all__ = ["Plant", "Task", "Score", "HeldOracle", "EpisodeResult", "run_episode",
+__all__ = ["Plant", "Task", "TaskSettings", "Score", "HeldOracle", "EpisodeResult", "run_episode",
            "make_controller", "run_controller", "summarise", "episode_record"]
 
 
@@ -55,14 +56,55 @@ class Score:
     metrics: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True, kw_only=True)
+class TaskSettings:
+    """What the settings of every closed-loop task have; a task's own settings derive from
+    it, add their fields and redefine the defaults they need::
+
+        @dataclass(frozen=True)
+        class HoldConfig(TaskSettings):
+            n_nodes: int = 10
+            target: float = 1.0
+
+    Attributes:
+        n_nodes: the MPC's shooting intervals.
+        dt: the control period, s (and the MPC's interval unless the task grades its grid).
+        episode_s: the episode's length, s.
+        n_episodes: episodes per controller (``hypermpc control --episodes``).
+        seed: of the initial conditions (``hypermpc control --seed``).
+    """
+
+    n_nodes: int = 100
+    dt: float = 0.01
+    episode_s: float = 10.0
+    n_episodes: int = 10
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        from hypermpc.errors import ConfigError
+
+        name = type(self).__name__
+        if not (isinstance(self.n_nodes, int) and self.n_nodes >= 1):
+            raise ConfigError(f"{name}: n_nodes must be a number of intervals >= 1, got "
+                              f"{self.n_nodes!r}")
+        if not (self.dt > 0 and self.episode_s > 0):
+            raise ConfigError(f"{name}: dt and episode_s must be > 0 s, got dt {self.dt!r}, "
+                              f"episode_s {self.episode_s!r}")
+        if not (isinstance(self.n_episodes, int) and self.n_episodes >= 1):
+            raise ConfigError(f"{name}: n_episodes must be >= 1, got {self.n_episodes!r}")
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps per episode."""
+        return int(round(self.episode_s / self.dt))
+
+
 class Task(abc.ABC):
     """A closed-loop task: what the MPC solves and how an episode is judged.
 
     Args:
-        settings: the task's frozen settings dataclass (stored in results as a dict). By
-            convention it has ``dt`` (the control period, s), ``episode_s`` (the episode
-            length, s), ``n_episodes`` and ``seed`` (of the initial conditions), which
-            ``hypermpc control --episodes/--seed`` set and the defaults below read.
+        settings: the task's frozen :class:`TaskSettings` (stored in results as a dict);
+            ``hypermpc control --episodes/--seed`` set its ``n_episodes`` and ``seed``.
         data: for a task whose episodes come from logs (a tracking task's references), the
             test split's episodes (:class:`~hypermpc.data.Dataset`); None otherwise.
     """
@@ -70,7 +112,12 @@ class Task(abc.ABC):
     model: DynamicsModel
     """The predictor's model: runs of this model can control the task."""
 
-    def __init__(self, settings: Any, data=None):
+    def __init__(self, settings: TaskSettings, data=None):
+        if not isinstance(settings, TaskSettings):
+            raise TypeError(f"{type(self).__name__}: settings must be a TaskSettings "
+                            f"dataclass (derive the task's settings from "
+                            f"hypermpc.mpc.closed_loop.TaskSettings), got "
+                            f"{type(settings).__name__}")
         self.settings = settings
         self.data = data
 
@@ -78,7 +125,7 @@ class Task(abc.ABC):
     @property
     def n_steps(self) -> int:
         """Control steps per episode."""
-        return int(round(self.settings.episode_s / self.settings.dt))
+        return self.settings.n_steps
 
     @property
     def period(self) -> float:
@@ -95,8 +142,9 @@ class Task(abc.ABC):
         model or a variant of it, e.g. with a residual network)."""
 
     @abc.abstractmethod
-    def solver_options(self) -> tuple[str, dict]:
-        """``(method, options)`` for :func:`hypermpc.mpc.build_solver`."""
+    def solver_options(self) -> SolverOptions:
+        """The solver's settings (:mod:`hypermpc.mpc.options`: ``RTIOptions()`` for the
+        real-time iteration with the defaults)."""
 
     @abc.abstractmethod
     def initial_conditions(self) -> np.ndarray:
@@ -167,7 +215,7 @@ class HeldOracle:
         return np.tile(theta, (self.n_nodes, 1))
 
 
-@dataclass
+@dataclass(kw_only=True)
 class EpisodeResult:
     """One closed-loop episode.
 
@@ -255,7 +303,7 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
         solve_ms[t], inference_ms[t] = info.solve_s * 1e3, info.inference_s * 1e3
         inexact += info.status.inexact_qp > 0
         retried += info.status.qp_retries > 0
-        over_budget += info.status.status == "over_budget"
+        over_budget += info.status.status is Status.OVER_BUDGET
         outside += info.theta_out_of_range
         if not info.status.success:
             failed += 1
@@ -267,11 +315,12 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
     hidden.append(plant.hidden())
     states = np.asarray(states)
     signals = {k: np.array([h[k] for h in hidden], dtype=float) for k in hidden[0]}
-    return EpisodeResult(initial, states, applied, signals, np.asarray(thetas),
-                         task.score(states, applied), failed, solve_ms, inference_ms,
-                         statuses, inexact, retried, over_budget,
-                         theta_out_of_range_steps=outside, period_ms=task.period * 1e3,
-                         plans=plans if keep_plans else None,
+    return EpisodeResult(x0=initial, states=states, applied=applied, hidden=signals,
+                         theta=np.asarray(thetas), score=task.score(states, applied),
+                         failed_steps=failed, solve_ms=solve_ms, inference_ms=inference_ms,
+                         statuses=statuses, inexact_steps=inexact, retried_steps=retried,
+                         over_budget_steps=over_budget, theta_out_of_range_steps=outside,
+                         period_ms=task.period * 1e3, plans=plans if keep_plans else None,
                          stage_theta=np.asarray(stage_theta) if keep_plans else None)
 
 
@@ -280,18 +329,17 @@ def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str |
     """HyperMPC for a trained run (or an oracle built on the run's θ_const).
 
     Raises:
-        ValueError: the run is of another model than the task controls.
-        hypermpc.training.checkpoint.CheckpointError: not a usable run directory.
+        hypermpc.training.checkpoint.CheckpointError: not a usable run directory, or a run
+            of another model than the task controls.
     """
-    from hypermpc.training.checkpoint import load_run
+    from hypermpc.training.checkpoint import CheckpointError, load_run
 
     predictor, config = load_run(run_dir)
     if config.model != task.model.name:
-        raise ValueError(f"{run_dir}: a run of the {config.model!r} model cannot control "
+        raise CheckpointError(f"{run_dir}: a run of the {config.model!r} model cannot control "
                          f"this task, whose predictor model is {task.model.name!r}; train one "
                          f"on that system's data")
-    method, options = task.solver_options()
-    solver = build_solver(task.ocp(predictor.model), method, **options)
+    solver = build_solver(task.ocp(predictor.model), options=task.solver_options())
     ocp = solver.ocp
     if oracle is not None:
         parameters = task.oracle(oracle, np.asarray(predictor.theta_const, dtype=float), plant)

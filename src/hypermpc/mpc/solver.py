@@ -33,12 +33,17 @@ Methods (``build_solver(ocp, method=...)``):
 ``"ipopt"``
     IPOPT with the exact Hessian on the same transcription, fully converged: the reference.
 
-Every call returns a :class:`SolveStatus`. On failure (QP/NLP solver failure, NaN/inf in
-the result, iteration limit of ``"sqp"``/``"ipopt"``) the returned plan is the warm start
-(the shifted previous plan by default), so a controller can keep applying its open-loop
-continuation, or, with ``raise_on_failure=True``, :class:`MPCSolveError` is raised. A warm
-start with NaN/inf is replaced by :meth:`MPCSolver.cold_start` (``SolveStatus.cold_start``),
-so a returned plan, and hence the next warm start, is always finite.
+The settings are one validated object per method (:mod:`hypermpc.mpc.options`:
+``RTIOptions``, ``SQPOptions``, ``IpoptOptions``), given as ``options=`` or as keyword
+arguments. Every call returns a :class:`SolveStatus` whose ``status`` is a
+:class:`~hypermpc.mpc.status.Status` with ``advice``, and whose ``kkt_residual`` and
+``qp_iterations`` are numbers (the message is for people). On failure (QP/NLP solver
+failure, NaN/inf in the result, iteration limit of ``"sqp"``/``"ipopt"``) the returned plan
+is the warm start (the shifted previous plan by default), so a controller can keep applying
+its open-loop continuation, or, with ``raise_on_failure=True``, :class:`MPCSolveError` is
+raised. A warm start with NaN/inf is replaced by :meth:`MPCSolver.cold_start`
+(``SolveStatus.cold_start``), so a returned plan, and hence the next warm start, is always
+finite.
 A QP that does not converge is solved once more with careful settings (``qp_retry``, by
 default HPIPM's ``robust`` mode with 100 iterations) before the call counts as failed; a
 failed QP's message carries the KKT residual of the point the QP solver stopped at.
@@ -46,7 +51,7 @@ failed QP's message carries the KKT residual of the point the QP solver stopped 
 A per-step budget (``qp_budget``, ``"rti"``/``"sqp"``): at most that many HPIPM iterations
 per QP and no retry, so a step's QP time is bounded. A QP stopped by the budget (and not
 acceptable under ``qp_accept_tol``) gives its iterate as the plan with the status
-``"over_budget"``: the controller applies the best step it has, and the call counts as a
+``Status.OVER_BUDGET``: the controller applies the best step it has, and the call counts as a
 failure in the results (``success`` False).
 
 ``qp_accept_tol`` (``"rti"``/``"sqp"``, default 0: off) accepts a QP step that the QP solver
@@ -67,10 +72,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hypermpc.errors import ConfigError, HyperMPCError
 from hypermpc.mpc._backends import GaussNewtonSQP, Ipopt
 from hypermpc.mpc.ocp import OCP
+from hypermpc.mpc.options import IpoptOptions, SolverOptions, options_for
+from hypermpc.mpc.status import Status
 
-__all__ = ["Plan", "SolveStatus", "MPCSolveError", "MPCSolver", "build_solver", "METHODS"]
+__all__ = ["Plan", "SolveStatus", "Status", "MPCSolveError", "MPCSolver", "build_solver",
+           "METHODS"]
 
 METHODS = ("rti", "sqp", "ipopt")
 """Solver methods accepted by :func:`build_solver`."""
@@ -115,12 +124,12 @@ class SolveStatus:
 
     Attributes:
         success: True when the returned plan is a new solution.
-        status: ``"success"``, ``"iteration_limit"``, ``"infeasible"``, ``"non_finite"``,
-            ``"solver_failure"`` or ``"over_budget"`` (a QP stopped at ``qp_budget``
-            iterations: the plan is its iterate, ``success`` is False).
+        status: a :class:`~hypermpc.mpc.status.Status` (``status.advice`` says what it means
+            and what to try); ``OVER_BUDGET``: a QP stopped at ``qp_budget`` iterations, the
+            plan is its iterate and ``success`` is False.
         iterations: SQP iterations (``"rti"``/``"sqp"``) or IPOPT iterations.
         solve_time_s: wall time of the whole call in seconds.
-        message: the underlying solver's own words.
+        message: the underlying solver's own words (for people; code reads the fields).
         inexact_qp: QP steps of this call that the QP solver did not declare converged
             (HPIPM's iteration or step-length limit) but whose KKT residual, checked by us,
             was below ``qp_accept_tol`` and which were therefore taken (as acados' SQP does
@@ -129,19 +138,24 @@ class SolveStatus:
             (``qp_retry``) because the first solve did not converge.
         cold_start: True when the warm start (given, or the shifted previous plan) held NaN
             or inf and :meth:`MPCSolver.cold_start` was used instead.
+        qp_iterations: the QP solver's iterations, summed over the call's QPs (0 for IPOPT).
+        kkt_residual: the relative KKT residual of the call's last QP step (0 when the QP
+            solver converged; NaN for IPOPT and before any QP was solved).
     """
 
     success: bool
-    status: str
+    status: Status
     iterations: int
     solve_time_s: float
     message: str
     inexact_qp: int = 0
     qp_retries: int = 0
     cold_start: bool = False
+    qp_iterations: int = 0
+    kkt_residual: float = float("nan")
 
 
-class MPCSolveError(RuntimeError):
+class MPCSolveError(HyperMPCError, RuntimeError):
     """Raised by :meth:`MPCSolver.solve` on failure when ``raise_on_failure=True``."""
 
     def __init__(self, status: SolveStatus):
@@ -149,17 +163,6 @@ class MPCSolveError(RuntimeError):
                          "start is still a usable fallback plan; build the solver without "
                          "raise_on_failure=True to get it, or check bounds and x0.")
         self.status = status
-
-
-
-
-_OPTIONS = {"rti": {"max_iter", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol", "qp_retry", "compile", "qp_budget", "qp_interface",
-                    "qp_cond_n"},
-            "sqp": {"max_iter", "tol", "qp_solver", "qp_options", "hessian_regularisation",
-                    "qp_accept_tol", "qp_retry", "compile", "qp_budget", "qp_interface",
-                    "qp_cond_n"},
-            "ipopt": {"ipopt_options"}}
 
 
 class MPCSolver:
@@ -176,30 +179,33 @@ class MPCSolver:
         last_status: the status of the last call.
     """
 
-    def __init__(self, ocp: OCP, method: str = "rti", raise_on_failure: bool = False,
-                 **options):
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-        unknown = set(options) - _OPTIONS[method]
-        if unknown:
-            raise TypeError(f"unknown option(s) {sorted(unknown)} for method {method!r}; "
-                            f"accepted: {sorted(_OPTIONS[method]) + ['raise_on_failure']}")
-        self.ocp, self.method, self.raise_on_failure = ocp, method, raise_on_failure
-        self._options = options
+    def __init__(self, ocp: OCP, method: str | None = None, raise_on_failure: bool = False,
+                 options: SolverOptions | None = None, **kwargs):
+        if options is None:
+            options = options_for("rti" if method is None else method, **kwargs)
+        elif kwargs:
+            raise ConfigError(f"options given as {type(options).__name__} and as keyword "
+                              f"arguments {sorted(kwargs)}: give one of the two")
+        elif method is not None and method != options.method:
+            raise ConfigError(f"method {method!r} and options for {options.method!r} disagree")
+        self.ocp, self.options, self.raise_on_failure = ocp, options, raise_on_failure
+        self.method = options.method
         self.n_builds = self.n_calls = self.n_failures = 0
         self.last_plan: Plan | None = None
         self.last_status: SolveStatus | None = None
         self._build()
 
+    @property
+    def qp_interface(self) -> str:
+        """``"direct"`` (HPIPM called directly), ``"casadi"`` (``casadi.conic``) or
+        ``"ipopt"`` (no QP)."""
+        return self._backend.interface
+
     def _build(self) -> None:
-        options = dict(self._options)
-        if self.method == "ipopt":
-            self._backend = Ipopt(self.ocp, **options)
+        if isinstance(self.options, IpoptOptions):
+            self._backend = Ipopt(self.ocp, self.options)
         else:
-            converge = self.method == "sqp"
-            options.setdefault("max_iter", 50 if converge else 1)
-            options.setdefault("tol", 1e-8)
-            self._backend = GaussNewtonSQP(self.ocp, must_converge=converge, **options)
+            self._backend = GaussNewtonSQP(self.ocp, self.options)
         self.n_builds += 1
 
     def reset(self) -> None:
@@ -310,54 +316,46 @@ class MPCSolver:
         if cold:
             warm_start = self.cold_start(x0)
             w_start = self._pack(warm_start)
-        w, status, iterations, counts, message = self._backend.iterate(
-            w_start, x0, theta_vec, x_ref_vec)
-        if status == "success" and not np.isfinite(w).all():
-            status, message = "non_finite", f"{message}; NaN or inf in the solution"
+        result = self._backend.iterate(w_start, x0, theta_vec, x_ref_vec)
+        w, status, message = result.w, result.status, result.message
+        if status is Status.SUCCESS and not np.isfinite(w).all():
+            status, message = Status.NON_FINITE, f"{message}; NaN or inf in the solution"
         if cold:
             message += "; the warm start held NaN or inf, so the cold start was used"
-        success = status == "success"
-        plan = self._unpack(w) if success or status == "over_budget" else warm_start
+        success = status is Status.SUCCESS
+        plan = self._unpack(w) if success or status is Status.OVER_BUDGET else warm_start
         self.n_calls += 1
         self.n_failures += not success
         self.last_plan = plan
-        self.last_status = SolveStatus(success, status, iterations,
-                                       time.perf_counter() - start, message,
-                                       counts.get("inexact", 0), counts.get("retried", 0), cold)
+        self.last_status = SolveStatus(success, status, result.iterations,
+                                       time.perf_counter() - start, message, result.inexact_qp,
+                                       result.qp_retries, cold, result.qp_iterations,
+                                       result.kkt_residual)
         if not success and self.raise_on_failure:
             raise MPCSolveError(self.last_status)
         return plan, self.last_status
 
 
-def build_solver(ocp: OCP, method: str = "rti", **options) -> MPCSolver:
+def build_solver(ocp: OCP, method: str | None = None, *, options: SolverOptions | None = None,
+                 raise_on_failure: bool = False, **kwargs) -> MPCSolver:
     """Build the OCP once into a solver that is called every control step.
 
     Args:
         ocp: the problem description.
-        method: ``"rti"`` (real-time iteration, HPIPM), ``"sqp"`` (the same to
-            convergence) or ``"ipopt"`` (converged reference).
-        **options: ``raise_on_failure`` (all methods); ``max_iter``, ``qp_solver``
-            (``"hpipm"``; ``"qrqp"``, ``"osqp"``, ``"daqp"``, ``"piqp"`` for comparison),
-            ``qp_options`` (passed to ``casadi.conic``), ``hessian_regularisation`` (added
-            to the Gauss–Newton Hessian's diagonal), ``qp_accept_tol`` (take an unconverged
-            QP step whose relative KKT residual is at most this; default 0, off),
-            ``qp_retry`` (options merged into ``qp_options`` for a second attempt at a QP
-            that did not converge; True: HPIPM's ``robust`` mode,
-            :data:`~hypermpc.mpc._backends.HPIPM_RETRY`; False: none), ``qp_budget`` (at
-            most this many HPIPM iterations per QP, no retry: a QP that stops there gives
-            its iterate with the status ``"over_budget"``), ``qp_interface`` (``"auto"``,
-            default: HPIPM directly where possible, else through CasADi; ``"direct"``:
-            directly or raise; ``"casadi"``: ``casadi.conic``), ``qp_cond_n`` (the direct
-            interface's partial-condensing horizon: ``"auto"``, default ``⌈N/8⌉`` from
-            N = 16 on; an int; None: no condensing) for ``"rti"``/``"sqp"``;
-            ``tol`` for ``"sqp"``; ``ipopt_options`` (without the ``ipopt.`` prefix) for
-            ``"ipopt"``.
+        method: ``"rti"`` (real-time iteration, HPIPM; the default), ``"sqp"`` (the same to
+            convergence) or ``"ipopt"`` (converged reference); implied by ``options``.
+        options: the method's settings: :class:`~hypermpc.mpc.options.RTIOptions`,
+            :class:`~hypermpc.mpc.options.SQPOptions` or
+            :class:`~hypermpc.mpc.options.IpoptOptions` (each field documented there).
+        raise_on_failure: raise :class:`MPCSolveError` instead of returning the fallback.
+        **kwargs: instead of ``options``, the same fields as keyword arguments
+            (``build_solver(ocp, "rti", qp_budget=20)``).
 
     Returns:
         An :class:`MPCSolver`.
 
     Raises:
-        ValueError: unknown method or QP solver.
-        TypeError: an option the method does not accept.
+        ConfigError: an unknown method or QP solver, an invalid value (a ``ValueError``).
+        OptionTypeError: an option the method does not have (a ``TypeError``).
     """
-    return MPCSolver(ocp, method, **options)
+    return MPCSolver(ocp, method, raise_on_failure, options, **kwargs)

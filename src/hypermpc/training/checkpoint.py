@@ -12,6 +12,7 @@ time budget), ``diverged`` (NaN/inf loss), ``completed`` (every configured epoch
 
 from __future__ import annotations
 
+import enum
 import io
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,13 +27,31 @@ from hypermpc.predictors import Predictor, build_predictor
 from hypermpc.training.run_config import CONFIG_FILE, CheckpointError, RunConfig
 
 __all__ = ["CheckpointError", "save_weights", "load_weights", "skeleton_from_config",
-           "load_run", "RunHistory", "ResumeState", "STATUSES", "CONFIG_FILE", "BEST_FILE",
-           "RESUME_FILE", "HISTORY_FILE"]
+           "load_run", "RunHistory", "RunStatus", "ResumeState", "STATUSES", "CONFIG_FILE",
+           "BEST_FILE", "RESUME_FILE", "HISTORY_FILE"]
 
 BEST_FILE = "best.eqx"
 RESUME_FILE = "resume.eqx"
 HISTORY_FILE = "history.json"
-STATUSES = ("running", "interrupted", "diverged", "completed")
+
+
+class RunStatus(enum.StrEnum):
+    """Where a training run stands (``history.json``'s ``status``; a ``str`` enumeration, so
+    the file keeps the plain names)."""
+
+    RUNNING = "running"
+    """Training, or stopped without a chance to say so (:meth:`RunHistory.status_of` tells
+    the two apart by the run folder's lock)."""
+    INTERRUPTED = "interrupted"
+    """Stopped early (an exception, Ctrl-C, the time budget): ``--reuse-runs``/``resume``
+    continue it from its last epoch."""
+    DIVERGED = "diverged"
+    """The loss became NaN/inf; ``best.eqx`` holds the last good weights."""
+    COMPLETED = "completed"
+    """Every epoch of the schedule ran."""
+
+
+STATUSES = tuple(s.value for s in RunStatus)
 
 
 def save_weights(path: str | Path, tree: Any) -> Path:
@@ -80,7 +99,7 @@ class RunHistory:
     """``history.json``: the run's status and per-epoch records.
 
     Attributes:
-        status: one of :data:`STATUSES`.
+        status: a :class:`RunStatus`.
         reason: why it stopped when not ``completed`` (empty otherwise).
         epochs: epochs the schedule asks for.
         best_epoch: epoch of ``best.eqx`` (−1: no epoch improved on the initial weights).
@@ -89,7 +108,7 @@ class RunHistory:
         history: one record per finished epoch (epoch, train_loss, val_error, elapsed_s).
     """
 
-    status: str
+    status: RunStatus
     epochs: int
     reason: str = ""
     best_epoch: int = -1
@@ -111,14 +130,15 @@ class RunHistory:
                                   "run") from None
         if history.status not in STATUSES:
             raise CheckpointError(f"{path}: unknown status {history.status!r}")
+        history.status = RunStatus(history.status)
         return history
 
     @classmethod
-    def status_of(cls, run_dir: str | Path) -> str:
-        """The run's status; ``running`` with no process holding its lock is ``interrupted``."""
+    def status_of(cls, run_dir: str | Path) -> RunStatus:
+        """The run's status; ``RUNNING`` with no process holding its lock is ``INTERRUPTED``."""
         status = cls.read(run_dir).status
-        if status == "running" and not FolderLock.is_held(run_dir):
-            return "interrupted"
+        if status is RunStatus.RUNNING and not FolderLock.is_held(run_dir):
+            return RunStatus.INTERRUPTED
         return status
 
     @property

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hypermpc.data import Windows
+from hypermpc.errors import HyperMPCError
 from hypermpc.predictors import Predictor, PredictorSpec
 from hypermpc.predictors.specs import float_dtype
 from hypermpc.training.checkpoint import (
@@ -28,6 +29,7 @@ from hypermpc.training.checkpoint import (
     CheckpointError,
     ResumeState,
     RunHistory,
+    RunStatus,
     save_weights,
 )
 from hypermpc.training.config import TrainConfig
@@ -45,8 +47,15 @@ __all__ = ["TrainConfig", "TrainResult", "TrainingDiverged", "to_batch", "fit",
            "evaluate_windows"]
 
 
-class TrainingDiverged(RuntimeError):
-    """The loss became NaN/inf; the best checkpoint so far is kept."""
+class TrainingDiverged(HyperMPCError, RuntimeError):
+    """The loss became NaN/inf; the best checkpoint so far is kept.
+
+    Raised by :func:`fit` at the step whose loss is not finite. Not a mistake in the input
+    (so not a :class:`~hypermpc.errors.UserError`) but an outcome of the optimisation; the
+    message says where it happened and what to try (a smaller learning rate, a tighter
+    gradient clip, or checking the data or the model). The command line prints it as one
+    line and exits with 3.
+    """
 
 
 @dataclass
@@ -58,7 +67,7 @@ class TrainResult:
         best_epoch: their epoch (−1: no epoch improved on the initial weights).
         best_val_error: their validation error.
         history: per-epoch records.
-        status: ``completed``, ``interrupted`` or ``diverged`` (see
+        status: ``COMPLETED``, ``INTERRUPTED`` or ``DIVERGED`` (a :class:`RunStatus`, see
             :mod:`hypermpc.training.checkpoint`).
         reason: why it stopped early (empty when completed).
         train_seconds: wall time of this call.
@@ -68,14 +77,14 @@ class TrainResult:
     best_epoch: int
     best_val_error: float
     history: list[dict] = field(default_factory=list)
-    status: str = "completed"
+    status: RunStatus = RunStatus.COMPLETED
     reason: str = ""
     train_seconds: float = 0.0
 
     @property
     def description(self) -> str:
         """``completed`` or ``<status>: <reason>``."""
-        return self.status if not self.reason else f"{self.status}: {self.reason}"
+        return str(self.status) if not self.reason else f"{self.status}: {self.reason}"
 
 
 def to_batch(windows: Windows, dtype=jnp.float32) -> Batch:
@@ -226,7 +235,7 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
                                      batch_size=config.val_batch, eval_fn=eval_fn, keep=False)
         initial_val = float(np.mean(err)) if np.isfinite(np.mean(err)) else None
 
-    def record(status: str, reason: str = "") -> None:
+    def record(status: RunStatus, reason: str = "") -> None:
         if run_dir is not None:
             RunHistory(status, config.epochs, reason, best_epoch,
                        best_val if math.isfinite(best_val) else None, initial_val,
@@ -234,9 +243,9 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
 
     bar = progress(steps * (config.epochs - start_epoch)) if progress else None
     t0 = time.perf_counter()
-    status, reason = "completed", ""
+    status, reason = RunStatus.COMPLETED, ""
     if start_epoch < config.epochs:
-        record("running")
+        record(RunStatus.RUNNING)
     try:
         for epoch in range(start_epoch, config.epochs):
             order = rng.permutation(n_train)[: steps * batch_size].reshape(steps, batch_size)
@@ -245,13 +254,13 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
             losses = np.asarray(metrics["loss"], dtype=np.float64)
             bad = np.flatnonzero(~np.isfinite(losses))
             if bad.size:
-                status, reason = "diverged", (f"loss {losses[bad[0]]} at epoch {epoch}, "
-                                              f"step {bad[0]}")
+                status = RunStatus.DIVERGED
+                reason = f"loss {losses[bad[0]]} at epoch {epoch}, step {bad[0]}"
             if bar is not None:
                 bar.update(steps)
                 bar.set_postfix(epoch=epoch, loss=f"{losses[-1]:.4g}",
                                 best_val=f"{best_val:.4g}", refresh=False)
-            if status != "completed":
+            if status is not RunStatus.COMPLETED:
                 break
             current = eqx.combine(params, static)
             val_err, _, _ = evaluate_windows(current, val_data, dt=dt, weights=weights,
@@ -267,28 +276,29 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
             if on_epoch is not None:
                 on_epoch({**history[-1], "best_val_error": best_val, "epochs": config.epochs})
             if run_dir is not None:
-                record("running" if epoch + 1 < config.epochs else "completed")
+                record(RunStatus.RUNNING if epoch + 1 < config.epochs else RunStatus.COMPLETED)
                 ResumeState(params, opt_state, best_params, key, epoch + 1, best_epoch,
                             best_val, rng.bit_generator.state).save(run_dir)
             if config.time_budget_s is not None and epoch + 1 < config.epochs and \
                     time.perf_counter() - t0 > config.time_budget_s:
-                status, reason = "interrupted", (f"time budget of {config.time_budget_s:.0f} s "
-                                                 f"reached after epoch {epoch}")
+                status = RunStatus.INTERRUPTED
+                reason = (f"time budget of {config.time_budget_s:.0f} s reached after epoch "
+                          f"{epoch}")
                 break
     except BaseException as exc:
-        record("interrupted", f"{type(exc).__name__} during epoch {len(history)}")
+        record(RunStatus.INTERRUPTED, f"{type(exc).__name__} during epoch {len(history)}")
         raise
     finally:
         if bar is not None:
             bar.close()
     if best_epoch < 0:  # diverged before the first validation: keep the initial weights
-        best_params = params if status == "completed" else partition(predictor)[0]
+        best_params = params if status is RunStatus.COMPLETED else partition(predictor)[0]
         if run_dir is not None:
             save_weights(run_dir / BEST_FILE, eqx.combine(best_params, static))
     record(status, reason)
     result = TrainResult(eqx.combine(best_params, static), best_epoch, best_val, history,
                          status, reason, time.perf_counter() - t0)
-    if status == "diverged":
+    if status is RunStatus.DIVERGED:
         advice = _model_nan(predictor, train)
         err = TrainingDiverged(
             f"training of {spec.name!r} diverged: {reason}. The best checkpoint "

@@ -19,7 +19,8 @@ import numpy as np
 
 from hypermpc.models.quadrotor import GRAVITY, PAYLOAD_MASS, QUADROTOR, VEHICLE_MASS
 from hypermpc.mpc import OCP
-from hypermpc.mpc.closed_loop import HeldOracle, Score, Task
+from hypermpc.mpc.closed_loop import HeldOracle, Score, Task, TaskSettings
+from hypermpc.mpc.options import SolverOptions, options_for
 from hypermpc.systems.drone.sim import DronePlant
 
 __all__ = ["TrackingConfig", "Tracking"]
@@ -28,7 +29,7 @@ _UPRIGHT = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
-class TrackingConfig:
+class TrackingConfig(TaskSettings):
     """The tracking task and its MPC (appendix C.4, the authors' code where it is silent; every
     field in ``docs/drone.md``):
     ``n_episodes`` test episodes in split order (``seed`` is not used: the references are
@@ -86,8 +87,8 @@ class Tracking(Task):
                    terminal_cost=lambda x, r: ca.bilin(q, x - r, x - r),
                    u_lower=[0.0] * 4, u_upper=[c.u_max] * 4, stage_parameters=True)
 
-    def solver_options(self) -> tuple[str, dict]:
-        return self.settings.method, {}
+    def solver_options(self) -> SolverOptions:
+        return options_for(self.settings.method)
 
     def initial_conditions(self) -> np.ndarray:
         """``[episodes, 1]``: indices of the test episodes to follow."""

@@ -10,9 +10,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from hypermpc.errors import ConfigError
 from hypermpc.models import PENDULUM, PENDULUM_MPC
 from hypermpc.mpc import OCP, graded_intervals
-from hypermpc.mpc.closed_loop import HeldOracle, Score, Task
+from hypermpc.mpc.closed_loop import HeldOracle, Score, Task, TaskSettings
+from hypermpc.mpc.options import SolverOptions, options_for
 from hypermpc.systems.pendulum.sim import PendulumPlant
 
 __all__ = ["SwingUpConfig", "SwingUp", "X_REF", "stage_costs"]
@@ -21,7 +23,7 @@ X_REF = np.array([np.pi, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
-class SwingUpConfig:
+class SwingUpConfig(TaskSettings):
     """The swing-up and its MPC (Sec. 4.2 and appendix B.4; the authors' code where they are
     silent; every field in ``docs/pendulum.md``):
     ``soft_torque`` None is the paper's hard torque bound, ``backlash_deg`` None a plant
@@ -54,14 +56,15 @@ class SwingUpConfig:
     qp_cond_n: int | str | None = "auto"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.coarse_nodes is not None:
             if self.fine_nodes >= self.coarse_nodes:
-                raise ValueError(f"--fine-nodes {self.fine_nodes} must be less than "
-                                 f"--coarse-nodes {self.coarse_nodes}: the graded grid starts "
-                                 "with --fine-nodes intervals of dt and grows over the rest")
+                raise ConfigError(f"--fine-nodes {self.fine_nodes} must be less than "
+                                  f"--coarse-nodes {self.coarse_nodes}: the graded grid starts "
+                                  "with --fine-nodes intervals of dt and grows over the rest")
             if self.coarse_nodes > self.n_nodes:
-                raise ValueError(f"--coarse-nodes {self.coarse_nodes} must not exceed --nodes "
-                                 f"{self.n_nodes}: it puts the same horizon on fewer intervals")
+                raise ConfigError(f"--coarse-nodes {self.coarse_nodes} must not exceed --nodes "
+                                  f"{self.n_nodes}: it puts the same horizon on fewer intervals")
 
     @property
     def intervals(self) -> np.ndarray | float:
@@ -122,16 +125,15 @@ class SwingUp(Task):
                    x_lower=[-np.inf, -np.inf, -c.tau_max], x_upper=[np.inf, np.inf, c.tau_max],
                    u_lower=-c.dtau_max, u_upper=c.dtau_max, stage_parameters=True, **soft)
 
-    def solver_options(self) -> tuple[str, dict]:
+    def solver_options(self) -> SolverOptions:
         c = self.settings
-        options = {} if c.method == "ipopt" else {"qp_accept_tol": c.qp_accept_tol}
+        if c.method == "ipopt":
+            return options_for("ipopt")
+        options = {"qp_accept_tol": c.qp_accept_tol, "qp_budget": c.qp_budget,
+                   "qp_cond_n": c.qp_cond_n}
         if c.method == "rti":
             options["max_iter"] = c.rti_iterations
-        if c.method != "ipopt" and c.qp_budget is not None:
-            options["qp_budget"] = c.qp_budget
-        if c.method != "ipopt" and c.qp_cond_n != "auto":
-            options["qp_cond_n"] = c.qp_cond_n
-        return c.method, options
+        return options_for(c.method, **options)
 
     def initial_conditions(self) -> np.ndarray:
         """``[episodes, 2]``: q0 ~ U(−π/2, π/2), dq0 ~ U(−0.5, 0.5), seeded."""
