@@ -10,19 +10,27 @@ the cart at a position reference with a 10-node MPC. ``tests/e2e/test_engine.py`
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hypermpc.data import DatasetSchema, Episode, save_dataset
-from hypermpc.experiment import Check, ClosedLoop, DataSource, Oracle, Preset, System
-from hypermpc.experiment.anticipation import Anticipation, anticipation_section
-from hypermpc.experiment.defaults import default_predictors
+from hypermpc.experiment import (
+    Anticipation,
+    Check,
+    ClosedLoop,
+    DataSource,
+    Oracle,
+    System,
+    anticipation_section,
+    tiny_preset,
+)
+from hypermpc.experiment.defaults import default_system
 from hypermpc.models import DynamicsModel, Parameter, Variable
 from hypermpc.mpc import OCP
-from hypermpc.mpc.closed_loop import HeldOracle, Plant, Score, Task
-from hypermpc.training import TrainConfig
+from hypermpc.mpc.closed_loop import HeldOracle, Plant, Score, Task, TaskSettings
+from hypermpc.mpc.options import RTIOptions
 
 DT = 0.05
 """Sample time and control period, s."""
@@ -99,7 +107,7 @@ class CartPlant(Plant):
 
 
 @dataclass(frozen=True)
-class HoldConfig:
+class HoldConfig(TaskSettings):
     n_nodes: int = 10
     dt: float = DT
     episode_s: float = 1.0
@@ -124,7 +132,7 @@ class Hold(Task):
                    u_lower=[-3.0], u_upper=[3.0], stage_parameters=True)
 
     def solver_options(self):
-        return "rti", {}
+        return RTIOptions()
 
     def initial_conditions(self):
         rng = np.random.default_rng(self.settings.seed)
@@ -151,10 +159,10 @@ class Hold(Task):
         return HeldOracle(theta_const, self.settings.n_nodes, plant, theta)
 
 
-_WINDOWS = dict(history=5, horizon=10, stride_train=2, stride_val=5, stride_test=5)
-TINY = Preset("tiny", train=TrainConfig(epochs=2, steps_per_epoch=3, lr=2e-3),
-              predictors=tuple(replace(s, batch_size=16) for s in default_predictors(CART)),
-              n_episodes=12, **_WINDOWS)
+TINY = tiny_preset(default_system(CART).preset("quick"), n_episodes=12, history=5, horizon=10,
+                   stride_train=2, stride_val=5, stride_test=5)
+"""The paper's seven predictors with the default system's networks, cut down for tests."""
+
 
 def _true_mass(windows, dt):
     """``[W, H, P]`` the plant's mass over each window's horizon (NaN for the drag)."""
@@ -165,7 +173,7 @@ def _true_mass(windows, dt):
 
 TOY = System(
     name="toy", title="A cart whose load comes and goes", model=CART, state_weights=(1.0, 1.0),
-    presets={"tiny": TINY}, data=DataSource(generate=generate_toy_data),
+    presets={"tiny": TINY}, proposed="hyperpm", data=DataSource(generate=generate_toy_data),
     checks=(Check("hyperpm", "<", 10.0, "const_l"),),
     tasks=(ClosedLoop(name="hold", title="Hold a position", task=Hold,
                       settings={"tiny": HoldConfig()},

@@ -17,8 +17,8 @@ import numpy as np
 
 from hypermpc.data import Windows
 from hypermpc.evaluation.anticipation import held_constant, horizon_fit
-from hypermpc.experiment.report import fmt
 from hypermpc.experiment.system import Section
+from hypermpc.experiment.tables import Table, code, fmt
 
 __all__ = ["Anticipation", "TRUTH_HELD", "anticipation_section"]
 
@@ -91,17 +91,18 @@ def anticipation_section(decl: Anticipation) -> Section:
         groups = [g for g, _ in decl.groups]
         head = ["predictor"] + [c for g in groups for c in
                                 (f"R² {g}", f"corr {g}", f"R² {g} (first / last step)")]
-        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        table = []
         for name, r in rows.items():
-            cells = [f"`{name}`" if name != TRUTH_HELD else "truth at the start, held"]
+            cells = [code(name) if name != TRUTH_HELD else "truth at the start, held"]
             for g in groups:
                 steps = r.get(f"r2_{g}_by_step") or [None]
                 cells += [fmt(r.get(f"r2_{g}"), ".3f"), fmt(r.get(f"corr_{g}"), ".3f"),
                           f"{fmt(steps[0], '.3f')} / {fmt(steps[-1], '.3f')}"]
-            lines.append("| " + " | ".join(cells) + " |")
+            table.append(cells)
         windows = next(iter(rows.values())).get("windows")
-        return lines + ["", f"{windows} test windows; R² over every window and horizon step "
-                        "(1 is the truth, 0 its mean). " + decl.note]
+        return Table(head, table).markdown() + [
+            "", f"{windows} test windows; R² over every window and horizon step (1 is the "
+            "truth, 0 its mean). " + decl.note]
 
     return Section("anticipation", "Anticipation: the predicted parameters against the "
                    "simulator's truth over the horizon", compute, render)

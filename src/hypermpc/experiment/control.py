@@ -72,7 +72,7 @@ def run_control(system: System, decl: ClosedLoop, settings, run_dir: str | Path,
         if (out / CONTROL_FILE).exists() and not overwrite:
             raise CheckpointError(f"{out / CONTROL_FILE} exists; pass --overwrite to replace "
                                   "it or choose another --out")
-        from hypermpc.experiment.reproduction import make_task
+        from hypermpc.experiment.job_functions import make_task
 
         task = make_task(system, decl, settings, data_path or config.data.get("path"))
         result = run_controller(task, run_dir, oracle=oracle, name=name, log=log)

@@ -8,9 +8,8 @@ prediction error weighted equally over its states, and three presets (``quick``,
 
 from __future__ import annotations
 
-from dataclasses import replace
-
-from hypermpc.experiment.system import DataSource, Preset, System
+from hypermpc.experiment.presets import PaperPredictors, Preset, tiny_preset
+from hypermpc.experiment.system import DataSource, System
 from hypermpc.models import DynamicsModel
 from hypermpc.predictors import HyperDynamicsConfig, HyperPMConfig, PredictorSpec, ResidualConfig
 from hypermpc.training.config import TrainConfig
@@ -22,33 +21,25 @@ def default_predictors(model: DynamicsModel) -> tuple[PredictorSpec, ...]:
     """The paper's seven predictors for ``model``, in training order."""
     hyperpm = HyperPMConfig(n_control_points=10, gru_size=16, features=16, hidden2=64,
                             delta_max=0.5, sigma_robust=0.2, band=2, last_point_on_const=False)
-    return (
-        PredictorSpec("const_l", "long", 128, init_from=None),
-        PredictorSpec("const_s", "single", 256, init_from=None),
-        PredictorSpec("hd_s", "single", 256, architecture=HyperDynamicsConfig(16, 64)),
-        PredictorSpec("hd_l", "long", 128, architecture=HyperDynamicsConfig(16, 64)),
-        PredictorSpec("res", "long", 128,
-                      architecture=ResidualConfig(hidden=(32,), outputs=tuple(range(model.nx)))),
-        PredictorSpec("hyperpm", "long", 128, n_reg=0.05, architecture=hyperpm),
-        PredictorSpec("hyperpm_eac", "long", 128, n_reg=0.05,
-                      architecture=replace(hyperpm, use_planned_controls=False)),
-    )
+    return PaperPredictors(hyperpm, hd_s=HyperDynamicsConfig(16, 64),
+                           hd_l=HyperDynamicsConfig(16, 64),
+                           res=ResidualConfig(hidden=(32,), outputs=tuple(range(model.nx)))
+                           ).specs()
 
 
 def default_system(model: DynamicsModel, source: str | None = None) -> System:
     """A system for ``model`` whose data are the user's dataset (schema + logs)."""
     predictors = default_predictors(model)
     windows = dict(history=25, horizon=50, stride_train=5, stride_val=10, stride_test=10)
+    quick = Preset("quick", train=TrainConfig(epochs=30, lr=5e-3, lr_schedule="cosine"),
+                   predictors=predictors, n_episodes=0, **windows)
     presets = {
-        "quick": Preset("quick", train=TrainConfig(epochs=30, lr=5e-3, lr_schedule="cosine"),
-                        predictors=predictors, n_episodes=0, **windows),
+        "quick": quick,
         "paper": Preset("paper", train=TrainConfig(epochs=2000), predictors=predictors,
                         n_episodes=0, **windows),
-        "tiny": Preset("tiny", train=TrainConfig(epochs=2, steps_per_epoch=3, lr=2e-3),
-                       predictors=tuple(replace(s, batch_size=16) for s in predictors),
-                       n_episodes=0, history=5, horizon=10, stride_train=5, stride_val=10,
-                       stride_test=10),
+        "tiny": tiny_preset(quick, history=5, horizon=10),
     }
     return System(name=model.name, title=f"{model.name} — long-horizon prediction",
                   model=model, state_weights=(1.0,) * model.nx, presets=presets,
-                  data=DataSource(), description=model.description, source=source)
+                  data=DataSource(), description=model.description, source=source,
+                  proposed="hyperpm")

@@ -1,4 +1,9 @@
-"""Figures every system gets: test-window rollouts and closed-loop trajectories."""
+"""Figures every system gets: test-window rollouts, predicted θ, closed-loop trajectories.
+
+A system declares which test windows its prediction figures show and which θ they draw
+(:class:`~hypermpc.experiment.system.PredictionFigures`); :func:`prediction_figures`
+draws them.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +13,10 @@ import numpy as np
 
 from hypermpc.evaluation.figures import plot_parameter_trajectories, plot_rollouts
 from hypermpc.evaluation.mpc_figures import plot_closed_loop, plot_closed_loop_parameters
-from hypermpc.experiment.system import ClosedLoop
+from hypermpc.experiment.system import ClosedLoop, PredictionFigures
 
-__all__ = ["pick_windows", "rollout_figure", "parameter_figure", "closed_loop_figures"]
+__all__ = ["pick_windows", "prediction_figures", "rollout_figure", "parameter_figure",
+           "closed_loop_figures"]
 
 
 def pick_windows(score: np.ndarray, episodes: np.ndarray, count: int) -> list[int]:
@@ -27,6 +33,27 @@ def pick_windows(score: np.ndarray, episodes: np.ndarray, count: int) -> list[in
         if len(chosen) == count:
             break
     return chosen
+
+
+def prediction_figures(ctx, spec: PredictionFigures) -> list[Path]:
+    """The rollout figure and the θ figures of ``spec`` on the windows it chooses."""
+    windows = next(iter(ctx.evaluations.values()))["windows"]
+    chosen = list(spec.choose(ctx, windows))
+    labels = [spec.label(ctx, windows, i) if spec.label is not None else
+              f"test window {i} (episode {windows.episode[i]}, start {windows.start[i]})"
+              for i in chosen]
+    paths = [rollout_figure(ctx, chosen, labels, spec.margin, spec.states, spec.relative)]
+    for figure in spec.parameters:
+        signal = None if figure.signal is None else figure.signal(ctx, windows)[chosen]
+        needed = None if figure.needed is None else figure.needed(ctx, windows)[chosen]
+        for name in (n for n in figure.predictors if n in ctx.evaluations):
+            named = {k: v.format(name=name) for k, v in
+                     (("title", figure.title), ("label", figure.label)) if v is not None}
+            paths.append(parameter_figure(
+                ctx, name, figure.filename.format(name=name), chosen, labels, signal,
+                figure.signal_label, **({} if needed is None else {"needed": needed}),
+                **named, **figure.options))
+    return paths
 
 
 def rollout_figure(ctx, chosen: list[int], labels: list[str], margin: float,
@@ -59,16 +86,20 @@ def rollout_figure(ctx, chosen: list[int], labels: list[str], margin: float,
 
 
 def parameter_figure(ctx, name: str, filename: str, chosen: list[int], labels: list[str],
-                     signal: np.ndarray, signal_label: str, **options) -> Path:
-    """Predictor ``name``'s θ over the chosen test windows above a signal of the data
-    (``options``: those of :func:`~hypermpc.evaluation.figures.plot_parameter_trajectories`).
+                     signal: np.ndarray | None, signal_label: str, **options) -> Path:
+    """Predictor ``name``'s θ over the chosen test windows above a signal of the data (None:
+    none; ``options``: those of
+    :func:`~hypermpc.evaluation.figures.plot_parameter_trajectories`). A predictor with
+    one θ per window (HyperDynamics) is drawn constant over the horizon.
     """
     result = ctx.evaluations[name]
-    t = np.arange(result["windows"].horizon) * ctx.dataset.schema.sample_time
+    horizon = result["windows"].horizon
+    t = np.arange(horizon) * ctx.dataset.schema.sample_time
+    theta = result["theta_half"][chosen]
+    theta = np.repeat(theta, horizon, axis=1) if theta.shape[1] == 1 else theta[:, ::2]
     return plot_parameter_trajectories(
-        ctx.fig_dir / filename, t, result["theta_half"][chosen][:, ::2],
-        ctx.system.model.parameter_names, signal, signal_label,
-        np.asarray(result["predictor"].theta_const), labels, **options)
+        ctx.fig_dir / filename, t, theta, ctx.system.model.parameter_names, signal,
+        signal_label, np.asarray(result["predictor"].theta_const), labels, **options)
 
 
 def closed_loop_figures(fig_dir: Path, decl: ClosedLoop, task, results: dict) -> list[Path]:

@@ -19,6 +19,7 @@ from hypermpc._env import environment
 from hypermpc._io import LOCK_FILE, FolderLock
 from hypermpc.data import DataError, make_windows
 from hypermpc.data.fingerprint import episodes_digest, fingerprint
+from hypermpc.errors import ConfigError
 from hypermpc.evaluation.metrics import prediction_metrics
 from hypermpc.experiment.registry import system_of
 from hypermpc.experiment.splits import (
@@ -53,7 +54,8 @@ _RESUME_KEYS = tuple(k for k in _REUSE_KEYS if k != "train")
 
 
 class RunExists(CheckpointError):
-    """The output folder holds a run (or other files) the command would replace."""
+    """The output folder holds a run (or other files) the command would replace; the
+    message names the option that continues or replaces it, or the user picks another."""
 
 
 class OtherDataWarning(UserWarning):
@@ -183,8 +185,8 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
     for name, value in (override or {}).items():
         spec, train_config = with_override(spec, train_config, name, value)
     dataset, split = load_system_data(system, data_path, preset, split_file=split_file)
-    train = split_windows(dataset, split["train"], preset, "train")
-    val = split_windows(dataset, split["val"], preset, "val")
+    train = split_windows(dataset, split["train"], preset, "train", extras=False)
+    val = split_windows(dataset, split["val"], preset, "val", extras=False)
     model = system.model
     normaliser = HistoryNormaliser.fit(model, train.history_states, train.history_controls)
     theta_init = _theta_init(init_run, model) if spec.init_from else None
@@ -256,19 +258,19 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
         improvement is against ``reference`` for the runs on the same windows.
 
     Raises:
-        ValueError: no runs, or runs of different systems.
+        ConfigError: no runs, runs of different systems, or an unknown ``reference``.
         CheckpointError: a folder is not a usable run directory.
         DataError: the data cannot be loaded, lack the run's episodes or are other data.
     """
     run_dirs = [Path(r) for r in run_dirs]
     if not run_dirs:
-        raise ValueError("evaluate: give at least one RUN_DIR")
+        raise ConfigError("evaluate: give at least one RUN_DIR")
     loaded = [load_run(r) for r in run_dirs]
     configs = [c for _, c in loaded]
     systems = sorted({c.system for c in configs})
     if len(systems) != 1:
-        raise ValueError(f"evaluate: the runs belong to different systems {systems}; "
-                         "evaluate the runs of one system at a time")
+        raise ConfigError(f"evaluate: the runs belong to different systems {systems}; "
+                          "evaluate the runs of one system at a time")
     system = system_of(configs[0])
     if system.data.load is not None and Path(data_path).is_dir():
         schema = next((Path(data_path) / n for n in ("schema.json", "schema.toml")
@@ -322,7 +324,7 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
                         "run_dir": str(run_dir)}
     names = [r["config"].name for r in results.values()]
     if reference is not None and reference not in results and reference not in names:
-        raise ValueError(f"--reference {reference}: not among the runs {list(results)}")
+        raise ConfigError(f"--reference {reference}: not among the runs {list(results)}")
     if reference is None:
         reference = system.reference if system.reference in names else next(
             (n for n in names if n.startswith("const_")), None)

@@ -8,13 +8,9 @@ from pathlib import Path
 from hypermpc.evaluation.report import prediction_table
 from hypermpc.experiment.checks import render_checks
 from hypermpc.experiment.system import ClosedLoop, System
+from hypermpc.experiment.tables import Table, code, fmt
 
 __all__ = ["render_report", "render_seeds_report", "fmt"]
-
-
-def fmt(value, spec: str = ".4g") -> str:
-    """A number for a table, ``—`` for a missing one."""
-    return "—" if value is None else format(value, spec)
 
 
 def _over_period(m: dict) -> str:
@@ -56,31 +52,30 @@ def _ordering(system: System, payload: dict) -> list[str]:
                if pred[a]["error_mean"] > pred[b]["error_mean"]]
     if not swapped:
         return lines + ["Every pair is ordered as in the paper.", ""]
-    lines += ["Every pair the paper orders the other way, with the validation errors (the "
-              "model-selection split) as evidence of whether the trained models or the test "
-              "episodes cause the swap:", "",
-              "| paper: better < worse | paper | ours, test | ours, validation | validation "
-              "orders them |", "|---|---|---|---|---|"]
+    rows = []
     for a, b in swapped:
         va, vb = training[a]["best_val_error"], training[b]["best_val_error"]
         agree = ("—" if va is None or vb is None else
                  "as our test episodes" if va > vb else "as the paper (swap only on test)")
-        lines.append(f"| `{a}` < `{b}` | {system.paper[a]['error']} < "
-                     f"{system.paper[b]['error']} | {pred[a]['error_mean']:.4g} > "
-                     f"{pred[b]['error_mean']:.4g} | {fmt(va)} vs {fmt(vb)} | {agree} |")
-    return lines + [""]
+        rows.append((f"{code(a)} < {code(b)}",
+                     f"{system.paper[a]['error']} < {system.paper[b]['error']}",
+                     f"{pred[a]['error_mean']:.4g} > {pred[b]['error_mean']:.4g}",
+                     f"{fmt(va)} vs {fmt(vb)}", agree))
+    table = Table(("paper: better < worse", "paper", "ours, test", "ours, validation",
+                   "validation orders them"), rows)
+    return lines + ["Every pair the paper orders the other way, with the validation errors "
+                    "(the model-selection split) as evidence of whether the trained models or "
+                    "the test episodes cause the swap:", "", *table.markdown(), ""]
 
 
-def _training(payload: dict) -> list[str]:
-    head = ["run", "mode", "batch", "epochs", "best epoch", "best val error",
-            "final val error", "final train loss", "status", "time [s]"]
-    lines = ["### Training (model selection on the validation split)", "",
-             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for n, t in payload["training"].items():
-        lines.append("| " + " | ".join([
-            f"`{n}`", t["mode"], str(t["batch_size"]), str(t["epochs_run"]),
-            str(t["best_epoch"] + 1), fmt(t["best_val_error"]), fmt(t["final_val_error"]),
-            fmt(t["final_train_loss"]), t["status"], f"{t['seconds']:.0f}"]) + " |")
+def _training(system: System, payload: dict) -> list[str]:
+    table = Table(("run", "mode", "batch", "epochs", "best epoch", "best val error",
+                   "final val error", "final train loss", "status", "time [s]"),
+                  [(code(n), t["mode"], str(t["batch_size"]), str(t["epochs_run"]),
+                    str(t["best_epoch"] + 1), fmt(t["best_val_error"]),
+                    fmt(t["final_val_error"]), fmt(t["final_train_loss"]), t["status"],
+                    f"{t['seconds']:.0f}") for n, t in payload["training"].items()])
+    lines = ["### Training (model selection on the validation split)", "", *table.markdown()]
     lines += ["", "Training loss = the training objective (with HyperPM's σ_robust noise and "
               "n_reg penalty), mean over the last epoch; validation error = the test metric on "
               "the validation split; best epoch 0 = no epoch improved on the initial weights.",
@@ -88,7 +83,7 @@ def _training(payload: dict) -> list[str]:
     paired = payload.get("paired")
     if paired:
         lines += ["Paired comparison on the same test windows — fraction of windows where "
-                  "`hyperpm`'s error is lower: " + ", ".join(
+                  f"{code(system.proposed)}'s error is lower: " + ", ".join(
                       f"vs `{n}` {v:.2f}" for n, v in paired.items()) + ". The mean error "
                   "of a long-horizon rollout is dominated by the few windows where it "
                   "diverges (std ≫ mean); the median and the win rates show the typical "
@@ -109,19 +104,20 @@ def _closed_loop(task: ClosedLoop, key: str, payload: dict) -> list[str]:
               "shifted previous plan is applied); times per control step on this machine; "
               "over the period: steps whose inference and solve took longer than the control "
               "period.", ""]
-    lines += ["| controller | cost | success [%] | solver failure [% episodes] | failed steps "
-              "[%] | solve [ms] median (p95) | inference [ms] | over the period [% steps] | "
-              "paper cost | paper success [%] | paper failure [%] |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    cells = []
     for name, m in rows.items():
         paper = task.paper.get(name, {})
-        lines.append(
-            f"| `{name}` | {m['cost_mean']:.2f} ± {m['cost_std']:.2f} | "
-            f"{_pct(m['success_rate'])} | {_pct(m['solver_failure_rate'])} | "
-            f"{100 * m['failed_step_fraction']:.1f} | {m['solve_ms_median']:.2f} "
-            f"({m['solve_ms_p95']:.1f}) | {m['inference_ms_median']:.3f} | "
-            f"{_over_period(m)} | {paper.get('cost') or '–'} | {_pct(paper.get('success'))} | "
-            f"{_pct(paper.get('failures'))} |")
+        cells.append((code(name), f"{m['cost_mean']:.2f} ± {m['cost_std']:.2f}",
+                      _pct(m["success_rate"]), _pct(m["solver_failure_rate"]),
+                      f"{100 * m['failed_step_fraction']:.1f}",
+                      f"{m['solve_ms_median']:.2f} ({m['solve_ms_p95']:.1f})",
+                      f"{m['inference_ms_median']:.3f}", _over_period(m),
+                      f"{paper.get('cost') or '–'}", _pct(paper.get("success")),
+                      _pct(paper.get("failures"))))
+    lines += Table(("controller", "cost", "success [%]", "solver failure [% episodes]",
+                    "failed steps [%]", "solve [ms] median (p95)", "inference [ms]",
+                    "over the period [% steps]", "paper cost", "paper success [%]",
+                    "paper failure [%]"), cells).markdown()
     budget = {n: m["over_budget_step_fraction"] for n, m in rows.items()
               if m.get("over_budget_step_fraction")}
     if budget:
@@ -171,7 +167,7 @@ def render_report(system: System, payload: dict, out: Path) -> str:
     checks = [c for c in payload.get("checks", []) if c["section"] == "prediction"]
     if checks:
         lines += ["## Checks of the paper's claims", "", *render_checks(checks), ""]
-    lines += _ordering(system, payload) + _training(payload)
+    lines += _ordering(system, payload) + _training(system, payload)
     for task in system.tasks:
         lines += _closed_loop(task, system.results_key(task.name), payload)
     for section in system.sections:
@@ -220,46 +216,34 @@ def render_seeds_report(system: System, summary: dict) -> str:
                  f"`{f}/`" for f in summary["folders"].values()) + "). Mean ± std across "
              "seeds (population std; a count in brackets where a seed lacks the value).", "",
              "## Prediction error (test split)", "",
-             "| model | mean ± std | " + " | ".join(cols) + " | paper |",
-             "|" + "---|" * (len(seeds) + 3)]
-    for name, row in summary["prediction"].items():
-        paper = system.paper.get(name, {}).get("error")
-        lines.append(f"| `{name}` | " + " | ".join(_across(row["error_mean"]))
-                     + f" | {fmt(paper)} |")
-    lines.append("")
+             *Table(("model", "mean ± std", *cols, "paper"), [
+                 (code(name), *_across(row["error_mean"]),
+                  fmt(system.paper.get(name, {}).get("error")))
+                 for name, row in summary["prediction"].items()]).markdown(), ""]
     for task in system.tasks:
         key = system.results_key(task.name)
         if not summary.get(key):
             continue
-        lines += [f"## {task.title}", "",
-                  "| controller | cost: mean ± std | " + " | ".join(cols)
-                  + " | success [%]: mean ± std | " + " | ".join(cols) + " |",
-                  "|" + "---|" * (2 * len(seeds) + 3)]
-        for name, row in summary[key].items():
-            lines.append(f"| `{name}` | " + " | ".join(_across(row["cost_mean"], ".2f"))
-                         + " | " + " | ".join(_across(row["success_rate"], ".0f", 100.0))
-                         + " |")
-        lines.append("")
+        table = Table(("controller", "cost: mean ± std", *cols, "success [%]: mean ± std",
+                       *cols), [(code(name), *_across(row["cost_mean"], ".2f"),
+                                 *_across(row["success_rate"], ".0f", 100.0))
+                                for name, row in summary[key].items()])
+        lines += [f"## {task.title}", "", *table.markdown(), ""]
     for extra in system.sections:  # a system's tabular sections: each number's mean ± std
         rows = summary.get(extra.key)
         if not rows:
             continue
         fields = list(dict.fromkeys(f for r in rows.values() for f in r))
-        lines += [f"## {extra.title}", "", "Mean ± std across seeds.", "",
-                  "| row | " + " | ".join(f"`{f}`" for f in fields) + " |",
-                  "|" + "---|" * (len(fields) + 1)]
-        for name, r in rows.items():
-            lines.append(f"| `{name}` | " + " | ".join(
-                _across(r[f])[0] if f in r else "—" for f in fields) + " |")
-        lines.append("")
+        table = Table(("row", *map(code, fields)), [
+            (code(name), *(_across(r[f])[0] if f in r else "—" for f in fields))
+            for name, r in rows.items()])
+        lines += [f"## {extra.title}", "", "Mean ± std across seeds.", "", *table.markdown(),
+                  ""]
     if summary["checks"]:
-        lines += ["## Checks of the paper's claims, per seed", "",
-                  "| check | " + " | ".join(cols) + " |", "|" + "---|" * (len(seeds) + 1)]
-        for c in summary["checks"]:
-            lines.append(f"| {c['label']} | " + " | ".join(
-                {True: "met", False: "**not met**", None: "—"}[m] for m in c["met"].values())
-                + " |")
-        lines.append("")
+        verdict = {True: "met", False: "**not met**", None: "—"}
+        table = Table(("check", *cols), [(c["label"], *(verdict[m] for m in c["met"].values()))
+                                         for c in summary["checks"]])
+        lines += ["## Checks of the paper's claims, per seed", "", *table.markdown(), ""]
     if summary.get("failed_jobs"):
         lines += ["## Failed jobs", "", *[f"- `{n}`: {e}" for n, e in
                                           summary["failed_jobs"].items()], ""]

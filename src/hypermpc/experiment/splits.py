@@ -3,6 +3,8 @@ fixed split, a split file, or 70/20/10 by episode; windows of a split."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from pathlib import Path
 
 from hypermpc.data import DataError, Dataset, Windows, load_dataset, make_windows, split_episodes
@@ -109,6 +111,11 @@ def load_dataset_of(system: System, data_path: str | Path, min_length: int) -> D
     return load_dataset(data_path, system.model, min_length=min_length)
 
 
-def split_windows(dataset: Dataset, ids, preset: Preset, split: str) -> Windows:
-    return make_windows(dataset.subset(list(ids)), preset.history, preset.horizon,
-                        preset.stride(split))
+def split_windows(dataset: Dataset, ids, preset: Preset, split: str,
+                  extras: bool = True) -> Windows:
+    """The windows of a split's episodes; ``extras=False`` leaves the hidden signals out
+    (training never reads them, and on the drone they are as large as the states)."""
+    episodes = dataset.subset(list(ids)).episodes
+    if not extras:
+        episodes = [replace(e, extras={}) for e in episodes]
+    return make_windows(episodes, preset.history, preset.horizon, preset.stride(split))

@@ -16,10 +16,12 @@ from pathlib import Path
 
 from hypermpc._env import environment
 from hypermpc._io import FolderLock, atomic_write_json, atomic_write_text
+from hypermpc.errors import ConfigError
 from hypermpc.evaluation.report import prediction_section
+from hypermpc.experiment.job_functions import TrainJob, train_job
 from hypermpc.experiment.jobs import Job, JobPool
 from hypermpc.experiment.pipeline import evaluate_runs
-from hypermpc.experiment.reproduction import resolve_data, train_job
+from hypermpc.experiment.reproduction import resolve_data
 from hypermpc.experiment.system import (
     TRAIN_FIELDS,
     WINDOW_FIELDS,
@@ -52,11 +54,11 @@ def parse_values(spec: PredictorSpec, train: TrainConfig, field: str, text: str,
                 values.append(kind(float(raw)) if kind is int and float(raw).is_integer()
                               else kind(raw))
         except ValueError:
-            raise ValueError(f"--set {field}={text}: {raw!r} is not a {kind.__name__}") from None
+            raise ConfigError(f"--set {field}={text}: {raw!r} is not a {kind.__name__}") from None
     if not values:
-        raise ValueError(f"--set {field}=...: give at least one value, e.g. {field}=0.05,0.2")
+        raise ConfigError(f"--set {field}=...: give at least one value, e.g. {field}=0.05,0.2")
     if len(set(values)) != len(values):
-        raise ValueError(f"--set {field}={text}: a value appears twice")
+        raise ConfigError(f"--set {field}={text}: a value appears twice")
     return values
 
 
@@ -102,16 +104,17 @@ def sweep(system: System, predictor: str, field: str, values: list, out: str | P
         jobs, after = [], ()
         if spec.init_from and init_run is None:
             init_run = runs / spec.init_from
-            jobs.append(Job(f"train:{spec.init_from}", train_job,
-                            (system.ref, spec.init_from, spec.init_from, str(data),
-                             str(init_run), preset.name, seed, None, reuse_runs, False)))
+            jobs.append(Job(f"train:{spec.init_from}", train_job, (TrainJob(
+                system=system.ref, name=spec.init_from, spec=spec.init_from, data=str(data),
+                run_dir=str(init_run), preset=preset.name, seed=seed, reuse=reuse_runs),)))
             after = (f"train:{spec.init_from}",)
         for value in values:
             name = _run_name(field, value)
-            jobs.append(Job(f"train:{name}", train_job,
-                            (system.ref, name, predictor, str(data), str(runs / name),
-                             preset.name, seed, None if init_run is None else str(init_run),
-                             reuse_runs, False, {field: value}), after=after))
+            jobs.append(Job(f"train:{name}", train_job, (TrainJob(
+                system=system.ref, name=name, spec=predictor, data=str(data),
+                run_dir=str(runs / name), preset=preset.name, seed=seed,
+                init_run=None if init_run is None else str(init_run), reuse=reuse_runs,
+                override={field: value}),), after=after))
         log(f"sweep of {predictor}'s {field} over {', '.join(map(str, values))}: "
             f"{len(jobs)} runs on {pool.describe()}")
         outcomes = pool.run(jobs, on_done=lambda o: log(

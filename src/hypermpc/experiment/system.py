@@ -7,155 +7,28 @@ report the same way for every system.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from hypermpc.experiment._choice import ChoiceError, choose
 from hypermpc.experiment.checks import Check
+from hypermpc.experiment.presets import (  # re-exported: where declarations import them from
+    TRAIN_FIELDS,
+    WINDOW_FIELDS,
+    Preset,
+    sweep_fields,
+    with_override,
+    with_window,
+)
 from hypermpc.models import DynamicsModel
-from hypermpc.predictors import PREDICTOR_NAMES, PredictorSpec
-from hypermpc.training.config import TrainConfig
+from hypermpc.predictors import PREDICTOR_NAMES
 
-__all__ = ["with_override", "sweep_fields", "TRAIN_FIELDS", "Preset", "Option", "DataSource",
-           "Oracle", "ClosedLoopFigure", "ClosedLoop",
+__all__ = ["with_override", "with_window", "sweep_fields", "TRAIN_FIELDS", "WINDOW_FIELDS",
+           "Preset", "Option", "DataSource",
+           "Oracle", "ClosedLoopFigure", "ClosedLoop", "ParameterFigure", "PredictionFigures",
            "Section", "Study", "System", "ChoiceError"]
-
-
-class ChoiceError(LookupError):
-    """An unknown system, preset, predictor or task (the message lists the valid ones)."""
-
-
-def _choose(kind: str, name: str, options, owner: str):
-    raise ChoiceError(f"{owner} has no {kind} {name!r}; choose one of {list(options)}")
-
-
-@dataclass(frozen=True)
-class Preset:
-    """Data windows, optimisation and predictor settings of one preset (quick / paper / ...).
-
-    Attributes:
-        name: preset name.
-        history: T_o, history samples.
-        horizon: H, predicted states per window (including the initial one).
-        stride_train, stride_val, stride_test: window strides per split.
-        train: optimisation settings shared by all predictors.
-        predictors: the predictor specs, in training order (a model before the models
-            initialised from it).
-        steps: per-predictor ``(epochs, steps_per_epoch)`` overriding ``train``.
-        n_episodes: episodes to generate (simulated systems).
-        split_seed: seed of the 70/20/10 split by episode.
-        extras: variants trained by name (``hypermpc train --model NAME``) but not by
-            ``reproduce`` (e.g. an ablation measured once; ``docs/`` says with what).
-    """
-
-    name: str
-    history: int
-    horizon: int
-    stride_train: int
-    stride_val: int
-    stride_test: int
-    train: TrainConfig
-    predictors: tuple[PredictorSpec, ...]
-    steps: Mapping[str, tuple[int, int | None]] = field(default_factory=dict)
-    n_episodes: int = 360
-    split_seed: int = 42
-    extras: tuple[PredictorSpec, ...] = ()
-
-    def __post_init__(self) -> None:
-        specs = self.predictors + self.extras
-        names = [s.name for s in specs]
-        if len(set(names)) != len(names):
-            raise ValueError(f"preset {self.name!r}: duplicate predictor names {names}")
-        for i, s in enumerate(specs):
-            if s.init_from is not None and s.init_from not in names[:i]:
-                raise ValueError(f"preset {self.name!r}: {s.name!r} starts from "
-                                 f"{s.init_from!r}, which must come before it")
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        """The predictors ``reproduce`` trains."""
-        return tuple(s.name for s in self.predictors)
-
-    @property
-    def all_names(self) -> tuple[str, ...]:
-        """Those and the extras (every name ``train`` accepts)."""
-        return self.names + tuple(s.name for s in self.extras)
-
-    def spec(self, name: str) -> PredictorSpec:
-        for s in self.predictors + self.extras:
-            if s.name == name:
-                return s
-        return _choose("predictor", name, self.all_names, f"preset {self.name!r}")
-
-    def stride(self, split: str) -> int:
-        return {"train": self.stride_train, "val": self.stride_val,
-                "test": self.stride_test}[split]
-
-    def train_config(self, name: str, epochs: int | None = None, seed: int | None = None
-                     ) -> TrainConfig:
-        """The optimisation settings of predictor ``name`` (with overrides)."""
-        config = self.train
-        if name in self.steps:
-            ep, steps = self.steps[name]
-            config = replace(config, epochs=ep, steps_per_epoch=steps)
-        if epochs is not None:
-            config = replace(config, epochs=epochs)
-        if seed is not None:
-            config = replace(config, seed=seed)
-        return config
-
-
-TRAIN_FIELDS = ("lr", "weight_decay", "clip", "epochs")
-"""Optimisation settings a run may override (:func:`with_override`)."""
-WINDOW_FIELDS = ("history",)
-"""Window settings of the preset a run may override (:func:`with_window`): the history
-length T_o the predictor reads."""
-
-
-def with_window(preset: Preset, override: dict | None) -> Preset:
-    """``preset`` with the :data:`WINDOW_FIELDS` of ``override`` set.
-
-    Raises:
-        ValueError: a history shorter than 2 samples.
-    """
-    window = {k: v for k, v in (override or {}).items() if k in WINDOW_FIELDS}
-    if "history" in window and int(window["history"]) < 2:
-        raise ValueError(f"--set history: at least 2 samples, got {window['history']}")
-    return dataclasses.replace(preset, **window) if window else preset
-
-
-def sweep_fields(spec: PredictorSpec) -> dict[str, Any]:
-    """Every setting of ``spec`` a sweep can vary, with its current value."""
-    fields = {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)
-              if isinstance(getattr(spec, f.name), int | float) and f.name != "name"}
-    if dataclasses.is_dataclass(spec.architecture):
-        fields.update({f.name: getattr(spec.architecture, f.name)
-                       for f in dataclasses.fields(spec.architecture)
-                       if isinstance(getattr(spec.architecture, f.name), int | float)})
-    return fields
-
-
-def with_override(spec: PredictorSpec, train: TrainConfig, field: str, value: Any
-                  ) -> tuple[PredictorSpec, TrainConfig]:
-    """``spec`` and ``train`` with ``field`` set to ``value``.
-
-    Raises:
-        ValueError: ``field`` is not a setting of this predictor (the message lists them).
-    """
-    if field in TRAIN_FIELDS:
-        return spec, dataclasses.replace(train, **{field: value})
-    if field in WINDOW_FIELDS:  # the preset's, set by with_window
-        return spec, train
-    own = {f.name for f in dataclasses.fields(spec)}
-    if field in own and field in sweep_fields(spec):
-        return dataclasses.replace(spec, **{field: value}), train
-    if dataclasses.is_dataclass(spec.architecture) and field in sweep_fields(spec):
-        arch = dataclasses.replace(spec.architecture, **{field: value})
-        return dataclasses.replace(spec, architecture=arch), train
-    raise ValueError(f"--set {field}: {spec.name} has no such setting; choose one of "
-                     f"{sorted([*sweep_fields(spec), *TRAIN_FIELDS, *WINDOW_FIELDS])}")
 
 
 @dataclass(frozen=True)
@@ -251,7 +124,7 @@ class ClosedLoopFigure:
         shade_label: its legend entry.
         relative_to_reference: plot each channel minus the task's reference of the step
             (tracking errors; for references that span far more than the errors).
-        parameters_of: the controller whose θ is plotted.
+        parameters_of: the controller whose θ is plotted (None: no θ figure).
         parameter_rows: the θ rows plotted (None: all).
         needed: ``(episode, period) -> [T, P]`` the θ the model would have needed at each
             step (NaN where unknown), drawn over the predicted θ; None: not drawn.
@@ -265,7 +138,7 @@ class ClosedLoopFigure:
     shade: str | None = None
     shade_label: str = ""
     relative_to_reference: bool = False
-    parameters_of: str = "hyperpm"
+    parameters_of: str | None = None
     parameter_rows: tuple[int, ...] | None = None
     needed: Callable | None = None
     needed_label: str = ""
@@ -309,10 +182,63 @@ class ClosedLoop:
         try:
             return self.settings[preset]
         except KeyError:
-            return _choose("preset", preset, self.settings, f"task {self.name!r}")
+            return choose("preset", preset, self.settings, f"task {self.name!r}")
 
     def oracle(self, name: str) -> Oracle | None:
         return next((o for o in self.oracles if o.name == name), None)
+
+
+@dataclass(frozen=True)
+class ParameterFigure:
+    """Predicted θ over the horizon of the shown test windows, one figure per predictor.
+
+    Attributes:
+        predictors: the predictors drawn (those evaluated).
+        filename: the figure's file name; ``{name}`` stands for the predictor's.
+        signal: ``(context, windows) -> [W, H]`` a signal of the data over every test
+            window's horizon, drawn in a row under θ (None: no such row).
+        signal_label: its axis label.
+        needed: ``(context, windows) -> [W, H, P]`` the θ the model would have needed (NaN
+            where unknown), drawn over the predicted θ (None: not drawn).
+        title, label: the figure's title and the predicted θ's legend entry (``{name}``: the
+            predictor's; None: the plot's defaults).
+        options: further keywords of
+            :func:`~hypermpc.evaluation.figures.plot_parameter_trajectories` (``show``, ...).
+    """
+
+    predictors: tuple[str, ...]
+    filename: str
+    signal: Callable[[Any, Any], Any] | None = None
+    signal_label: str = ""
+    needed: Callable[[Any, Any], Any] | None = None
+    title: str | None = None
+    label: str | None = None
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PredictionFigures:
+    """The prediction figures: every table model's rollout on a few test windows beside the
+    truth, and the θ of some predictors on the same windows.
+
+    Attributes:
+        choose: ``(context, windows) -> [window index]`` the windows shown, by a rule on the
+            data and never on a model's error (usually
+            :func:`~hypermpc.experiment.figures.pick_windows` of a score).
+        margin, states, relative: the rollout figure's y margin, rows and the states drawn
+            relative to the window's start
+            (:func:`~hypermpc.experiment.figures.rollout_figure`).
+        label: ``(context, windows, index) -> str`` a window's title (None: its index,
+            episode and first sample).
+        parameters: the θ figures.
+    """
+
+    choose: Callable[[Any, Any], list[int]]
+    margin: float
+    states: tuple[int, ...] | None = None
+    relative: tuple[int, ...] = ()
+    label: Callable[[Any, Any, int], str] | None = None
+    parameters: tuple[ParameterFigure, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -376,7 +302,11 @@ class System:
         checks: claims about the ``prediction`` section.
         tasks: closed-loop tasks.
         sections: the system's own report sections.
-        figures: ``context -> [Path]`` prediction figures (rollouts, parameters).
+        proposed: the predictor the paired comparison is about (the paper's method): the
+            fraction of test windows where its error is lower than each other table
+            model's (None: no paired comparison).
+        prediction_figures: the rollout and θ figures of the test windows (None: none).
+        figures: ``context -> [Path]`` the system's own figures, after those.
         docs: the file in the repository that explains decisions and differences.
         studies: studies beyond the main experiment (``hypermpc study``).
         source: the reference the system was loaded from (a user's system), else None.
@@ -396,6 +326,8 @@ class System:
     checks: tuple[Check, ...] = ()
     tasks: tuple[ClosedLoop, ...] = ()
     sections: tuple[Section, ...] = ()
+    proposed: str | None = None
+    prediction_figures: PredictionFigures | None = None
     figures: Callable[[Any], list[Path]] | None = None
     docs: str | None = None
     studies: tuple[Study, ...] = ()
@@ -415,13 +347,13 @@ class System:
         try:
             return self.presets[name]
         except KeyError:
-            return _choose("preset", name, self.presets, f"system {self.name!r}")
+            return choose("preset", name, self.presets, f"system {self.name!r}")
 
     def study(self, name: str) -> Study:
         for study in self.studies:
             if study.name == name:
                 return study
-        return _choose("study", name, [s.name for s in self.studies], f"system {self.name!r}")
+        return choose("study", name, [s.name for s in self.studies], f"system {self.name!r}")
 
     def task(self, name: str | None = None) -> ClosedLoop:
         if not self.tasks:
@@ -431,7 +363,7 @@ class System:
         for t in self.tasks:
             if t.name == name:
                 return t
-        return _choose("task", name, [t.name for t in self.tasks], f"system {self.name!r}")
+        return choose("task", name, [t.name for t in self.tasks], f"system {self.name!r}")
 
     def results_key(self, task: str) -> str:
         """The ``results.json`` key of a task's summaries: ``mpc`` for the first task."""

@@ -13,12 +13,21 @@ import time
 from pathlib import Path
 
 from hypermpc._io import atomic_write_json, atomic_write_text
+from hypermpc.errors import ConfigError
 from hypermpc.evaluation.figures import _save, plt
+from hypermpc.experiment import Option, Study
 from hypermpc.experiment.jobs import Job
 from hypermpc.experiment.pipeline import evaluate_runs
-from hypermpc.experiment.reproduction import control_job, generate_job, train_job
+from hypermpc.experiment.reproduction import (
+    ControlJob,
+    GenerateJob,
+    TrainJob,
+    control_job,
+    generate_job,
+    train_job,
+)
 
-__all__ = ["rope_length_study", "DEFAULTS"]
+__all__ = ["rope_length_study", "DEFAULTS", "ROPE_LENGTH_STUDY"]
 
 DEFAULTS = {"lengths": "0.01,0.3,0.6,1.0", "predictors": "const_l,hd_l,hyperpm",
             "train_length": 1.0, "fly_lengths": "0.01,0.5,1.0,1.5"}
@@ -28,7 +37,7 @@ def _floats(text: str) -> list[float]:
     try:
         return [float(v) for v in str(text).split(",") if v.strip()]
     except ValueError:
-        raise ValueError(f"expected comma-separated numbers, got {text!r}") from None
+        raise ConfigError(f"expected comma-separated numbers, got {text!r}") from None
 
 
 def _key(length: float) -> str:
@@ -51,25 +60,25 @@ def rope_length_study(system, preset_name: str, out: Path, settings: dict, *, po
     for length in lengths:
         data, runs = out / f"data_{_key(length)}", out / _key(length)
         jobs.append(Job(f"data:{length:g}", generate_job,
-                        (system.ref, str(data), preset.n_episodes, 0, {"rope_length": length},
-                         False), cost=0.6 * preset.n_episodes))
+                        (GenerateJob(system.ref, str(data), preset.n_episodes, seed=0,
+                                     options={"rope_length": length}),),
+                        cost=0.6 * preset.n_episodes))
         for name in names:
             spec = preset.spec(name)
             init = str(runs / spec.init_from) if spec.init_from else None
             after = [f"data:{length:g}"] + ([f"train:{length:g}:{spec.init_from}"]
                                             if spec.init_from else [])
-            jobs.append(Job(f"train:{length:g}:{name}", train_job,
-                            (system.ref, name, name, str(data), str(runs / name), preset.name,
-                             0, init, True, False), after=tuple(after), cost=200.0))
+            jobs.append(Job(f"train:{length:g}:{name}", train_job, (TrainJob(
+                system.ref, name, name, str(data), str(runs / name), preset.name, seed=0,
+                init_run=init, reuse=True),), after=tuple(after), cost=200.0))
     task = system.task()
     train_runs = out / _key(train_length)
     for fly in flights:
         for name in names:
-            jobs.append(Job(f"fly:{fly:g}:{name}", control_job,
-                            (system.ref, task.name, preset.name, name, str(train_runs / name),
-                             None, str(out / f"data_{_key(train_length)}"),
-                             {"rope_length": fly}),
-                            after=(f"train:{train_length:g}:{name}",), cost=100.0))
+            jobs.append(Job(f"fly:{fly:g}:{name}", control_job, (ControlJob(
+                system.ref, task.name, preset.name, name, str(train_runs / name),
+                data=str(out / f"data_{_key(train_length)}"), overrides={"rope_length": fly}),),
+                after=(f"train:{train_length:g}:{name}",), cost=100.0))
     log(f"rope-length study: {len(lengths)} lengths × {len(names)} predictors, tracking with "
         f"{len(flights)} plant lengths, on {pool.describe()}")
     outcomes = pool.run(jobs)
@@ -136,3 +145,16 @@ def _report(results: dict, names: list[str], train_length: float, figures, out: 
     lines += ["", *[f"![{Path(p).stem}]({Path(p).relative_to(out)})" for p in figures], "",
               f"Total {results['timing']['total_s']:.0f} s. Raw numbers: `study.json`.", ""]
     return "\n".join(lines)
+
+
+ROPE_LENGTH_STUDY = Study(
+    "rope-length", "prediction against rope length (paper C.5) and tracking with other "
+    "lengths than trained", rope_length_study, options=(
+        Option("--lengths", "Rope lengths of the datasets, m (comma-separated).", "lengths",
+               str),
+        Option("--predictors", "Predictors trained at each length.", "predictors", str),
+        Option("--train-length", "Length whose models fly the other lengths, m.",
+               "train_length", float, 1e-3),
+        Option("--fly-lengths", "The plant's rope lengths for tracking, m.", "fly_lengths",
+               str)), defaults=DEFAULTS)
+"""``hypermpc study drone rope-length``."""

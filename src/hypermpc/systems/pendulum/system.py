@@ -12,19 +12,21 @@ from dataclasses import replace
 import numpy as np
 
 from hypermpc.experiment import (
+    TINY_TRAIN,
     Check,
     ClosedLoop,
     ClosedLoopFigure,
     DataSource,
     Option,
     Oracle,
+    PaperPredictors,
     Preset,
-    Section,
     System,
+    tiny_preset,
 )
-from hypermpc.experiment.figures import parameter_figure, pick_windows, rollout_figure
 from hypermpc.models import PENDULUM
-from hypermpc.predictors import HyperDynamicsConfig, HyperPMConfig, PredictorSpec, ResidualConfig
+from hypermpc.predictors import HyperDynamicsConfig, HyperPMConfig, ResidualConfig
+from hypermpc.systems.pendulum import report
 from hypermpc.systems.pendulum.data import generate_pendulum_data
 from hypermpc.systems.pendulum.swingup import SwingUp, SwingUpConfig
 from hypermpc.training import TrainConfig
@@ -44,75 +46,27 @@ _PAPER_MPC = {
 
 _HYPERPM = HyperPMConfig(n_control_points=25, gru_size=4, features=8, hidden2=64,
                          delta_max=1.0, sigma_robust=0.2, band=3, last_point_on_const=True)
-
-
-def _predictors(hyperpm: HyperPMConfig, batch: int | None = None) -> tuple[PredictorSpec, ...]:
-    """The paper's appendix tables; hl2, band and the batch sizes of the constant models
-    from the reference code."""
-    specs = (
-        PredictorSpec("const_l", "long", 128, init_from=None),
-        PredictorSpec("const_s", "single", 256, init_from=None),
-        PredictorSpec("hd_s", "single", 256, architecture=HyperDynamicsConfig(4, 512)),
-        PredictorSpec("hd_l", "long", 128, architecture=HyperDynamicsConfig(32, 128)),
-        PredictorSpec("res", "long", 128, architecture=ResidualConfig((16,), (1,))),
-        PredictorSpec("hyperpm", "long", 128, n_reg=0.05, architecture=hyperpm),
-        PredictorSpec("hyperpm_eac", "long", 128, n_reg=0.05,
-                      architecture=replace(hyperpm, use_planned_controls=False)))
-    return specs if batch is None else tuple(replace(s, batch_size=batch) for s in specs)
-
+_PAPER_NETWORKS = PaperPredictors(_HYPERPM, hd_s=HyperDynamicsConfig(4, 512),
+                                  hd_l=HyperDynamicsConfig(32, 128),
+                                  res=ResidualConfig((16,), (1,)))
+"""The paper's appendix tables; hl2 and band from the reference code."""
 
 _WINDOWS = dict(history=50, horizon=250, stride_train=5, stride_val=50, stride_test=25)
-PAPER = Preset("paper", train=TrainConfig(epochs=2000), predictors=_predictors(_HYPERPM),
+PAPER = Preset("paper", train=TrainConfig(epochs=2000), predictors=_PAPER_NETWORKS.specs(),
                n_episodes=360, **_WINDOWS)
 QUICK = Preset("quick", train=TrainConfig(epochs=40, steps_per_epoch=200, lr=5e-3,
                                           lr_schedule="cosine"),
-               predictors=_predictors(replace(_HYPERPM, gru_size=16)), n_episodes=360,
+               predictors=replace(_PAPER_NETWORKS, hyperpm=replace(_HYPERPM, gru_size=16)
+                                  ).specs(), n_episodes=360,
                steps={"const_l": (12, 100), "const_s": (15, 200), "hd_s": (15, 200),
                       "res": (10, 200)},
                **_WINDOWS)
 """8000 steps per long-horizon network model (``res``: 2000), a cosine decay from 5e-3,
 HyperPM's GRU 16."""
-TINY = Preset("tiny", history=20, horizon=40, stride_train=20, stride_val=40, stride_test=40,
-              train=TrainConfig(epochs=2, steps_per_epoch=5, lr=2e-3),
-              predictors=_predictors(_HYPERPM, batch=16), n_episodes=12)
-"""For tests: a few episodes, a short horizon, a handful of steps."""
-
-
-def _figures(ctx) -> list:
-    w = next(iter(ctx.evaluations.values()))["windows"]
-    contact = w.extras.get("contact", np.ones(w.states.shape[:2]))
-    # windows with the gears in contact about half of the time in 2–8 long phases, chosen
-    # without looking at any model's error
-    changes = np.abs(np.diff(contact, axis=1)).sum(axis=1)
-    score = np.abs(contact.mean(axis=1) - 0.5) + 0.5 * ((changes < 2) | (changes > 8))
-    chosen = pick_windows(score + 0.01 * changes, w.episode, 4)
-    labels = [f"test window {i} (episode {w.episode[i]}, start {w.start[i]})" for i in chosen]
-    paths = [rollout_figure(ctx, chosen, labels, margin=0.5)]
-    if "hyperpm" in ctx.evaluations:
-        paths.append(parameter_figure(ctx, "hyperpm", "hyperpm_parameters.png", chosen, labels,
-                                      contact[chosen], "gears in contact"))
-    return paths
-
-
-def _gear_ratio(ctx) -> dict | None:
-    """HyperPM's gr / θ_const averaged while the gears touch and while they do not."""
-    r = ctx.evaluations.get("hyperpm")
-    if r is None or "contact" not in r["windows"].extras:
-        return None
-    i = PENDULUM.parameter_index("gr")
-    ratio = r["theta_half"][:, ::2, i] / float(np.asarray(r["predictor"].theta_const)[i])
-    on = r["windows"].extras["contact"] > 0.5
-    return {"in_contact": float(ratio[on].mean()), "out_of_contact": float(ratio[~on].mean()),
-            "fraction_out_of_contact": float((~on).mean())}
-
-
-def _render_gear_ratio(gr: dict, results: dict) -> list[str]:
-    drops = gr["out_of_contact"] <= gr["in_contact"] - 0.1
-    return [f"HyperPM's gr / θ_const over the test windows: {gr['in_contact']:.3f} while the "
-            f"gears touch, {gr['out_of_contact']:.3f} while they do not "
-            f"({100 * gr['fraction_out_of_contact']:.0f} % of the samples). The paper's gr "
-            "drops towards 0 in free play: " + ("reproduced." if drops else "**not "
-                                                "reproduced** (docs/pendulum.md).")]
+TINY = tiny_preset(QUICK, train=replace(TINY_TRAIN, steps_per_epoch=5),
+                   predictors=_PAPER_NETWORKS.specs(), history=20, horizon=40, stride_train=20,
+                   stride_val=40, stride_test=40, n_episodes=12)
+"""For tests: a few episodes, a short horizon, a handful of steps (the paper's GRU 4)."""
 
 
 SWINGUP = ClosedLoop(
@@ -154,7 +108,7 @@ SWINGUP = ClosedLoop(
               for n in ("const_s", "const_l", "hd_l", "oracle"))),
     figure=ClosedLoopFigure(channels=((0, "q [rad]"), (2, "τ [N m]")),
                             target=(np.pi, None), target_period=(2 * np.pi, None),
-                            shade="contact", shade_label="gears apart"))
+                            shade="contact", shade_label="gears apart", parameters_of="hyperpm"))
 
 PENDULUM_SYSTEM = System(
     name="pendulum", title="Pendulum with backlash — long-horizon prediction and swing-up",
@@ -173,6 +127,5 @@ PENDULUM_SYSTEM = System(
     checks=(Check("hyperpm", "<=", 0.8, "const_l", paper=0.760),
             Check("hyperpm", "<", 1.0, "hd_l", paper=0.714)),
     tasks=(SWINGUP,),
-    sections=(Section("hyperpm_gear_ratio_by_contact", "HyperPM's gear ratio and the gear "
-                      "contact", _gear_ratio, _render_gear_ratio),),
-    figures=_figures, docs="docs/pendulum.md")
+    sections=(report.GEAR_RATIO,), prediction_figures=report.FIGURES,
+    proposed="hyperpm", docs="docs/pendulum.md")
