@@ -207,40 +207,40 @@ def make_windows(dataset_or_episodes: Dataset | Sequence[Episode], history: int,
 
     hist_off = np.arange(-history, 0)
     hor_off = np.arange(horizon)
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in
-                                          ("hx", "hu", "u", "x", "episode", "start")}
-    ext: dict[str, list[np.ndarray]] = {k: [] for k in extra_names}
-    hext: dict[str, list[np.ndarray]] = {k: [] for k in extra_names}
-    for e, ep in enumerate(episodes):
-        starts = np.arange(history, len(ep) - horizon + 1, stride)
-        if starts.size == 0:
-            continue
-        hi = starts[:, None] + hist_off[None, :]  # [n, T_o]
-        fi = starts[:, None] + hor_off[None, :]  # [n, H]
-        parts["hx"].append(ep.states[hi])
-        parts["hu"].append(ep.controls[hi])
-        parts["u"].append(ep.controls[fi])
-        parts["x"].append(ep.states[fi])
-        parts["episode"].append(np.full(starts.shape, e, dtype=np.int64))
-        parts["start"].append(starts.astype(np.int64))
-        for k in extra_names:
-            ext[k].append(ep.extras[k][fi])
-            hext[k].append(ep.extras[k][hi])
-    if not parts["x"]:
+    starts = [np.arange(history, len(ep) - horizon + 1, stride) for ep in episodes]
+    n = sum(s.size for s in starts)
+    if n == 0:
         longest = max(len(ep) for ep in episodes)
         raise DataError(
             f"make_windows: no episode is long enough for one window of history {history} + "
             f"horizon {horizon} = {history + horizon} samples (longest episode: {longest}); "
             "use a shorter history/horizon or longer episodes"
         )
-    cat = {k: np.concatenate(v, axis=0) for k, v in parts.items()}
-    return Windows(
-        history_states=cat["hx"],
-        history_controls=cat["hu"],
-        controls=cat["u"],
-        states=cat["x"],
-        extras={k: np.concatenate(v, axis=0) for k, v in ext.items()},
-        episode=cat["episode"],
-        start=cat["start"],
-        history_extras={k: np.concatenate(v, axis=0) for k, v in hext.items()},
-    )
+    # filled in place, episode by episode: the windows repeat every sample history + horizon
+    # over stride times, so lists of per-episode blocks and a concatenation would hold them
+    # twice at the peak
+    first = episodes[0]
+
+    def empty(like: np.ndarray, length: int) -> np.ndarray:
+        return np.empty((n, length, *like.shape[1:]), dtype=like.dtype)
+
+    hx, hu = empty(first.states, history), empty(first.controls, history)
+    u, x = empty(first.controls, horizon), empty(first.states, horizon)
+    ext = {k: empty(first.extras[k], horizon) for k in extra_names}
+    hext = {k: empty(first.extras[k], history) for k in extra_names}
+    episode, start = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    row = 0
+    for e, (ep, st) in enumerate(zip(episodes, starts, strict=True)):
+        if st.size == 0:
+            continue
+        rows = slice(row, row + st.size)
+        hi = st[:, None] + hist_off[None, :]  # [n, T_o]
+        fi = st[:, None] + hor_off[None, :]  # [n, H]
+        hx[rows], hu[rows] = ep.states[hi], ep.controls[hi]
+        u[rows], x[rows] = ep.controls[fi], ep.states[fi]
+        episode[rows], start[rows] = e, st
+        for k in extra_names:
+            ext[k][rows], hext[k][rows] = ep.extras[k][fi], ep.extras[k][hi]
+        row += st.size
+    return Windows(history_states=hx, history_controls=hu, controls=u, states=x, extras=ext,
+                   episode=episode, start=start, history_extras=hext)
