@@ -44,8 +44,8 @@ class RenderError(RuntimeError):
 
 # --- the results files --------------------------------------------------------------------
 
-def results_path(root: Path, system: str) -> Path:
-    return root / "results" / f"{system}-quick.json"
+def results_path(root: Path, system: str, seeds: bool = False) -> Path:
+    return root / "results" / f"{system}-quick{'-seeds' if seeds else ''}.json"
 
 
 def load_results(root: Path, system: str) -> dict:
@@ -62,7 +62,7 @@ def _git(root: Path, *args: str) -> str:
 
 
 def record(root: Path, system: str, run_dir: Path, wall_s: float | None, command: str,
-           checkout: Path | None = None) -> Path:
+           checkout: Path | None = None, seeds: bool = False) -> Path:
     """Copy ``run_dir/results.json`` to ``root/results/<system>-quick.json`` with its
     provenance: the commit of ``checkout`` (the clone the run was made from; default
     ``root``), whether it had local changes, the command and its wall time (installation
@@ -72,6 +72,9 @@ def record(root: Path, system: str, run_dir: Path, wall_s: float | None, command
     if payload.get("system") != system or payload.get("preset") != "quick":
         raise RenderError(f"{run_dir}/results.json is a {payload.get('preset')} run of "
                           f"{payload.get('system')}, not a quick run of {system}")
+    if seeds != ("seeds" in payload):
+        raise RenderError(f"{run_dir}/results.json is {'not ' if seeds else ''}a --seeds run; "
+                          f"{'drop' if not seeds else 'pass'} --seeds")
     for key in [k for k in payload if k.endswith("_episodes")]:
         payload.pop(key)  # per-episode records: in the run folder, not needed for the tables
     payload["provenance"] = {
@@ -79,7 +82,7 @@ def record(root: Path, system: str, run_dir: Path, wall_s: float | None, command
         "local_changes": bool(_git(checkout, "status", "--porcelain", "--untracked-files=no")),
         "recorded": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
         "command": command, "wall_s": wall_s}
-    out = results_path(root, system)
+    out = results_path(root, system, seeds)
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(payload, indent=1, sort_keys=False) + "\n")
     return out
@@ -204,6 +207,105 @@ def _sweep_over_seeds(name: str, root: Path) -> str:
                                "± std across the seeds (`results/" + name + "/`).")
 
 
+def _over_seeds(system_name: str, root: Path) -> str:
+    """``results/<system>-quick-seeds.json`` (``reproduce --seeds``): each predictor's test
+    error, its controller's cost and its anticipation R², mean ± std across the seeds."""
+    path = results_path(root, system_name, seeds=True)
+    if not path.exists():
+        raise RenderError(f"{path} is missing: run `hypermpc reproduce {system_name} --preset "
+                          f"quick --seeds 0,1,2 --out DIR` and `python tools/results.py record "
+                          f"{system_name} DIR --seeds`")
+    results = json.loads(path.read_text())
+    system = _system(system_name)
+    tasks = [system.results_key(t.name) for t in system.tasks]
+    prediction, antic = results["prediction"], results.get("anticipation", {})
+    names = list(dict.fromkeys([*prediction, *(n for k in tasks for n in results.get(k, {}))]))
+
+    def cell(stats: dict | None, spec: str) -> str:
+        if not stats or stats.get("mean") is None:
+            return "—"
+        return f"{stats['mean']:{spec}} ± {stats['std']:{spec}}"
+
+    head = ["predictor / controller", "test error", *(f"{k} cost" for k in tasks)]
+    if antic:
+        head.append("R² horizontal force")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name in names:
+        row = [f"`{name}`", cell(prediction.get(name, {}).get("error_mean"), ".4g"),
+               *(cell(results.get(k, {}).get(name, {}).get("cost_mean"), ".0f")
+                 for k in tasks)]
+        if antic:
+            row.append(cell(antic.get(name, {}).get("r2_horizontal"), ".2f"))
+        lines.append("| " + " | ".join(row) + " |")
+    seeds = ", ".join(map(str, results["seeds"]))
+    return "\n".join(lines) + (f"\n\nTraining seeds {seeds} on the data of seed "
+                               f"{results['data_seed']}; mean ± std across the seeds "
+                               f"(`{path.relative_to(root)}`).")
+
+
+def record_control(root: Path, name: str, folder: Path, command: str,
+                   checkout: Path | None = None, wall_s: float | None = None) -> Path:
+    """``folder/seed_S/CONTROLLER/control.json`` (``hypermpc control`` per training seed and
+    controller) -> ``results/<name>.json``: each controller's episode costs per seed, with
+    the provenance."""
+    checkout = root if checkout is None else checkout
+    files = sorted(folder.glob("seed_*/*/control.json"))
+    if not files:
+        raise RenderError(f"{folder}/seed_*/*/control.json are missing")
+    controllers: dict[str, dict] = {}
+    system = task = settings = None
+    for f in files:
+        c = json.loads(f.read_text())
+        system, task, settings = c["system"], c["task"], c["settings"]
+        seed = f.parent.parent.name.removeprefix("seed_")
+        summary = c["mpc"][c["controller"]]
+        controllers.setdefault(c["controller"], {})[seed] = {
+            "cost_mean": summary["cost_mean"], "success_rate": summary["success_rate"],
+            "solver_failure_rate": summary["solver_failure_rate"],
+            "n_episodes": summary["n_episodes"],
+            "costs": [e["cost"] for e in c["episodes"]]}
+    payload = {"system": system, "task": task, "settings": settings,
+               "controllers": controllers,
+               "provenance": {"commit": _git(checkout, "rev-parse", "HEAD"),
+                              "local_changes": bool(_git(checkout, "status", "--porcelain",
+                                                         "--untracked-files=no")),
+                              "recorded": datetime.datetime.now(datetime.UTC).strftime(
+                                  "%Y-%m-%d"),
+                              "command": command, "wall_s": wall_s}}
+    out = root / "results" / f"{name}.json"
+    out.write_text(json.dumps(payload, indent=1) + "\n")
+    return out
+
+
+def _control_over_seeds(name: str, root: Path) -> str:
+    """``results/<name>.json`` (:func:`record_control`): each controller's mean episode cost
+    and tracked fraction, mean ± std across the training seeds."""
+    import numpy as np
+
+    path = root / "results" / f"{name}.json"
+    results = json.loads(path.read_text())
+    lines = ["| controller | cost | cost / `const_l`'s | tracked | episodes with a failed "
+             "solve |", "|---|---|---|---|---|"]
+    ref = results["controllers"].get("const_l", {})
+    for controller, per_seed in results["controllers"].items():
+        seeds = sorted(per_seed)
+        cost = np.array([per_seed[s]["cost_mean"] for s in seeds])
+        rel = (np.array([per_seed[s]["cost_mean"] / ref[s]["cost_mean"] for s in seeds])
+               if all(s in ref for s in seeds) else None)
+        tracked = np.array([per_seed[s]["success_rate"] for s in seeds])
+        failed = np.array([per_seed[s]["solver_failure_rate"] for s in seeds])
+        lines.append(f"| `{controller}` | {cost.mean():.0f} ± {cost.std():.0f} | "
+                     + ("—" if rel is None else f"{rel.mean():.3f} ± {rel.std():.3f}")
+                     + f" | {_pct(tracked.mean())} | {_pct(failed.mean())} |")
+    first = next(iter(results["controllers"].values()))
+    n = next(iter(first.values()))["n_episodes"]
+    seeds = ", ".join(sorted(first))
+    return "\n".join(lines) + (f"\n\n{n} test paths of {results['settings']['episode_s']:g} s "
+                               f"per controller and training seed ({seeds}); mean ± std "
+                               f"across the seeds of each seed's mean cost "
+                               f"(`{path.relative_to(root)}`).")
+
+
 def _checks(system_name: str, root: Path) -> str:
     from hypermpc.experiment.checks import render_checks
     return "\n".join(render_checks(load_results(root, system_name)["checks"]))
@@ -291,7 +393,10 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
     out["pendulum.swingup"] = lambda: _swingup(root)
     out["drone.tracking"] = lambda: _tracking(root)
     out["quickstart.time"] = lambda: _quickstart_time(root)
+    out["drone.seeds"] = lambda: _over_seeds("drone", root)
     out["benchmarks.table"] = lambda: _benchmarks(root)
+    for path in sorted((root / "results").glob("*-control-seeds.json")):
+        out[f"control.{path.stem}"] = lambda n=path.stem: _control_over_seeds(n, root)
     for folder in sorted((root / "results").glob("*/seed_0")):  # a sweep per seed
         name = folder.parent.name
         out[f"sweep.{name}"] = lambda name=name: _sweep_over_seeds(name, root)
@@ -344,13 +449,28 @@ def main(argv=None) -> int:
     rec.add_argument("--command", default="", help="the command that produced the run")
     rec.add_argument("--checkout", type=Path, default=None,
                      help="the clone the run was made from (default: this repository)")
+    rec.add_argument("--seeds", action="store_true",
+                     help="a `reproduce --seeds` run: results/<system>-quick-seeds.json")
+    rc = sub.add_parser("record-control",
+                        help="control.json per seed and controller into results/NAME.json")
+    rc.add_argument("name", help="results/NAME.json; NAME ends in -control-seeds")
+    rc.add_argument("folder", type=Path, help="FOLDER/seed_S/CONTROLLER/control.json")
+    rc.add_argument("--command", default="", help="the commands that produced them")
+    rc.add_argument("--checkout", type=Path, default=None)
+    rc.add_argument("--wall-s", type=float, default=None)
     ren = sub.add_parser("render", help="rewrite the rendered blocks of the documents")
     ren.add_argument("--check", action="store_true", help="only report stale blocks")
     args = parser.parse_args(argv)
     try:
+        if args.action == "record-control":
+            if not args.name.endswith("-control-seeds"):
+                raise RenderError("NAME must end in -control-seeds (the renderer finds it so)")
+            print(record_control(ROOT, args.name, args.folder, args.command, args.checkout,
+                                 args.wall_s))
+            return 0
         if args.action == "record":
             print(record(ROOT, args.system, args.run_dir, args.wall_s, args.command,
-                         args.checkout))
+                         args.checkout, args.seeds))
             return 0
         stale = render(ROOT, check=args.check)
     except RenderError as exc:
