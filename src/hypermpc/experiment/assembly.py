@@ -163,7 +163,8 @@ def _training_summary(outcome, history: RunHistory) -> dict:
             "final_train_loss": records[-1]["train_loss"] if records else None,
             "final_val_error": records[-1]["val_error"] if records else None,
             "initial_val_error": history.initial_val_error, "improved": history.improved,
-            "seconds": outcome.seconds, "status": r["status"], "mode": r["mode"],
+            "seconds": outcome.seconds, "status": r["status"], "reused": r["reused"],
+            "mode": r["mode"],
             "batch_size": r["batch_size"]}
 
 

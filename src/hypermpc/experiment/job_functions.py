@@ -20,6 +20,7 @@ from hypermpc.experiment.pipeline import load_system_data, train_run
 from hypermpc.experiment.registry import get_system
 from hypermpc.experiment.system import ClosedLoop, System
 from hypermpc.mpc.closed_loop import run_controller
+from hypermpc.training.checkpoint import RunStatus
 from hypermpc.training.trainer import TrainingDiverged
 
 __all__ = ["TrainJob", "GenerateJob", "ControlJob", "train_job", "generate_job",
@@ -119,12 +120,13 @@ def train_job(job: TrainJob) -> dict:
                             seed=job.seed, init_run=job.init_run, reuse=job.reuse,
                             overwrite=True, on_epoch=on_epoch if job.verbose else None,
                             override=None if job.override is None else dict(job.override))
-        status = "completed (reused)" if outcome.reused else outcome.status
+        status, reused = RunStatus(outcome.status), outcome.reused
         best, epoch = outcome.best_val_error, outcome.best_epoch
     except TrainingDiverged as exc:
-        status, best, epoch = "diverged", exc.result.best_val_error, exc.result.best_epoch
-    return {"best_val_error": best, "best_epoch": epoch, "status": status, "mode": spec.mode,
-            "batch_size": spec.batch_size}
+        status, reused = RunStatus.DIVERGED, False
+        best, epoch = exc.result.best_val_error, exc.result.best_epoch
+    return {"best_val_error": best, "best_epoch": epoch, "status": status, "reused": reused,
+            "mode": spec.mode, "batch_size": spec.batch_size}
 
 
 def generate_job(job: GenerateJob) -> str:

@@ -68,12 +68,18 @@ def _ordering(system: System, payload: dict) -> list[str]:
                     "the test episodes cause the swap:", "", *table.markdown(), ""]
 
 
+def training_status(result: dict) -> str:
+    """A training job's status for people: ``completed``, ``completed (reused)``, ..."""
+    return f"{result['status']}{' (reused)' if result.get('reused') else ''}"
+
+
 def _training(system: System, payload: dict) -> list[str]:
     table = Table(("run", "mode", "batch", "epochs", "best epoch", "best val error",
                    "final val error", "final train loss", "status", "time [s]"),
                   [(code(n), t["mode"], str(t["batch_size"]), str(t["epochs_run"]),
                     str(t["best_epoch"] + 1), fmt(t["best_val_error"]),
-                    fmt(t["final_val_error"]), fmt(t["final_train_loss"]), t["status"],
+                    fmt(t["final_val_error"]), fmt(t["final_train_loss"]),
+                    training_status(t),
                     f"{t['seconds']:.0f}") for n, t in payload["training"].items()])
     lines = ["### Training (model selection on the validation split)", "", *table.markdown()]
     lines += ["", "Training loss = the training objective (with HyperPM's σ_robust noise and "

@@ -34,7 +34,7 @@ from hypermpc.experiment.job_functions import (  # re-exported: the studies buil
 from hypermpc.experiment.job_graph import experiment_jobs
 from hypermpc.experiment.jobs import JobPool, default_workers
 from hypermpc.experiment.pipeline import RunExists, load_system_data
-from hypermpc.experiment.report import render_report, render_seeds_report
+from hypermpc.experiment.report import render_report, render_seeds_report, training_status
 from hypermpc.experiment.seeds import prefixed, seeds_payload
 from hypermpc.experiment.system import Preset, System
 
@@ -168,7 +168,7 @@ def _reporter(log):
         if kind == "train":
             log(f"  {name} ({r['mode']}, batch {r['batch_size']}): best validation error "
                 f"{r['best_val_error']:.4g} at epoch {r['best_epoch']} "
-                f"({outcome.seconds:.0f} s, {r['status']})")
+                f"({outcome.seconds:.0f} s, {training_status(r)})")
         else:
             s = r["summary"]
             log(f"  {name}: cost {s['cost_mean']:.2f} ± {s['cost_std']:.2f}, success "

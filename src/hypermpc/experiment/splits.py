@@ -4,7 +4,6 @@ fixed split, a split file, or 70/20/10 by episode; windows of a split."""
 from __future__ import annotations
 
 from dataclasses import replace
-
 from pathlib import Path
 
 from hypermpc.data import DataError, Dataset, Windows, load_dataset, make_windows, split_episodes

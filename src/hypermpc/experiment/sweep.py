@@ -21,6 +21,7 @@ from hypermpc.evaluation.report import prediction_section
 from hypermpc.experiment.job_functions import TrainJob, train_job
 from hypermpc.experiment.jobs import Job, JobPool
 from hypermpc.experiment.pipeline import evaluate_runs
+from hypermpc.experiment.report import training_status
 from hypermpc.experiment.reproduction import resolve_data
 from hypermpc.experiment.system import (
     TRAIN_FIELDS,
@@ -119,7 +120,7 @@ def sweep(system: System, predictor: str, field: str, values: list, out: str | P
             f"{len(jobs)} runs on {pool.describe()}")
         outcomes = pool.run(jobs, on_done=lambda o: log(
             f"  {o.name}: " + (f"best validation error {o.result['best_val_error']:.4g} "
-                               f"({o.seconds:.0f} s, {o.result['status']})" if o.ok
+                               f"({o.seconds:.0f} s, {training_status(o.result)})" if o.ok
                                else o.error)))
         trained = [v for v in values if outcomes[f"train:{_run_name(field, v)}"].ok]
         rows = {}
@@ -132,7 +133,8 @@ def sweep(system: System, predictor: str, field: str, values: list, out: str | P
             "system": system.name, "preset": preset.name, "predictor": predictor,
             "field": field, "values": values, "seed": seed, "data": str(data),
             "runs": {name: {"value": v, "best_val_error": result["best_val_error"],
-                            "status": result["status"], "test": rows.get(name)}
+                            "status": result["status"], "reused": result["reused"],
+                            "test": rows.get(name)}
                      for v in trained
                      for name in [_run_name(field, v)]
                      for result in [outcomes[f"train:{name}"].result]},
@@ -163,7 +165,7 @@ def render_sweep(system: System, payload: dict) -> str:
         t = r["test"] or {}
         lines.append(f"| {r['value']} | {num(r['best_val_error'])} | "
                      f"{num(t.get('error_mean'))} | {num(t.get('error_std'), '.3g')} | "
-                     f"{num(t.get('error_median'), '.3g')} | {r['status']} |")
+                     f"{num(t.get('error_median'), '.3g')} | {training_status(r)} |")
     lines.append("")
     if payload["failed_jobs"]:
         lines += ["Failed jobs:", "", *[f"- `{n}`: {e}" for n, e in
