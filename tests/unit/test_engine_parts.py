@@ -1,6 +1,7 @@
 """What the engine writes once for every system: the paper's predictors, the tiny preset,
 tables, comparisons against a base predictor and cost relative to a reference controller."""
 
+import json
 from types import SimpleNamespace
 
 import pytest
@@ -65,6 +66,13 @@ def test_a_table_renders_rows_under_its_columns_and_rejects_a_short_row():
     assert Table(("a", "b"), [("1", "2")]).markdown() == ["| a | b |", "|---|---|", "| 1 | 2 |"]
     with pytest.raises(ValueError, match="2 columns"):
         Table(("a", "b"), [("1",)])
+
+
+def test_a_table_renders_as_csv_and_json_with_the_same_cells():
+    table = Table(("model", "error"), [("`hyperpm`", "0.1, ±0.2"), ("const_l", "—")])
+    assert table.csv() == 'model,error\n`hyperpm`,"0.1, ±0.2"\nconst_l,—\n'
+    assert json.loads(table.json()) == [{"model": "`hyperpm`", "error": "0.1, ±0.2"},
+                                        {"model": "const_l", "error": "—"}]
 
 
 def _prediction(**errors):

@@ -23,7 +23,7 @@ from hypermpc.experiment.presets import (  # re-exported: where declarations imp
     with_window,
 )
 from hypermpc.models import DynamicsModel
-from hypermpc.predictors import PREDICTOR_NAMES
+from hypermpc.predictors import PAPER_REFERENCE, PREDICTOR_NAMES
 
 __all__ = ["with_override", "with_window", "sweep_fields", "TRAIN_FIELDS", "WINDOW_FIELDS",
            "Preset", "Option", "DataSource",
@@ -99,15 +99,15 @@ class Oracle:
     """An MPC-only controller that reads the plant's hidden state (:meth:`Task.oracle`).
 
     Attributes:
-        name: controller name (``oracle``).
+        name: the controller's name (e.g. ``oracle``).
         base: the predictor whose trained θ_const it starts from.
         data: ``generate`` keywords of the base's own data (e.g. ``{"backlash": False}``),
             or None to use the experiment's run of ``base``.
         episodes: episodes of that data per preset (default: the preset's).
     """
 
-    name: str = "oracle"
-    base: str = "const_l"
+    name: str
+    base: str
     data: Mapping[str, Any] | None = None
     episodes: Mapping[str, int] = field(default_factory=dict)
 
@@ -318,7 +318,7 @@ class System:
     state_weights: tuple[float, ...]
     presets: Mapping[str, Preset]
     data: DataSource = field(default_factory=DataSource)
-    reference: str = "const_s"
+    reference: str = PAPER_REFERENCE
     table: tuple[str, ...] = PREDICTOR_NAMES
     paper: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     paper_title: str = ""

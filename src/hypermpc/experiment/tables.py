@@ -1,11 +1,15 @@
 """Tables as data: a section builds a :class:`Table` of cells, the engine renders it.
 
-A system's report code says what the rows and columns are; how a table is written in
-markdown is decided here once, for every section of every system.
+A system's report code says what the rows and columns are; how a table is written (markdown
+for the report, CSV or JSON for other tools) is decided here once, for every section of
+every system.
 """
 
 from __future__ import annotations
 
+import csv
+import io
+import json
 from dataclasses import dataclass
 
 __all__ = ["Table", "fmt", "code"]
@@ -44,6 +48,22 @@ class Table:
         """The table's markdown lines: header, separator, one line per row."""
         return [_line(self.columns), "|" + "---|" * len(self.columns),
                 *(_line(row) for row in self.rows)]
+
+    def csv(self) -> str:
+        """The table as CSV text: a header line, one line per row (RFC 4180 quoting)."""
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(self.columns)
+        writer.writerows(self.rows)
+        return out.getvalue()
+
+    def records(self) -> list[dict[str, str]]:
+        """One ``{column: cell}`` mapping per row."""
+        return [dict(zip(self.columns, row, strict=True)) for row in self.rows]
+
+    def json(self) -> str:
+        """The rows as a JSON list of ``{column: cell}`` objects."""
+        return json.dumps(self.records(), ensure_ascii=False)
 
 
 def _line(cells) -> str:

@@ -12,6 +12,7 @@ from hypermpc.predictors.hyperdynamics import HyperDynamicsPredictor
 from hypermpc.predictors.hyperpm import CausalMaskedLinear, HyperPMPredictor, causal_block_mask
 from hypermpc.predictors.observer import ObserverPredictor
 from hypermpc.predictors.specs import (
+    PAPER_REFERENCE,
     PREDICTOR_NAMES,
     HyperDynamicsConfig,
     HyperPMConfig,
@@ -24,6 +25,7 @@ from hypermpc.predictors.specs import (
 __all__ = [
     "Frozen", "GRUEncoder", "HistoryNormaliser", "Predictor", "trainable_filter",
     "ConstantPredictor", "HyperDynamicsPredictor", "HyperPMPredictor", "CausalMaskedLinear",
-    "causal_block_mask", "PREDICTOR_NAMES", "HyperDynamicsConfig", "HyperPMConfig",
-    "ObserverConfig", "ObserverPredictor", "PredictorSpec", "ResidualConfig", "build_predictor",
+    "causal_block_mask", "PAPER_REFERENCE", "PREDICTOR_NAMES", "HyperDynamicsConfig",
+    "HyperPMConfig", "ObserverConfig", "ObserverPredictor", "PredictorSpec", "ResidualConfig",
+    "build_predictor",
 ]

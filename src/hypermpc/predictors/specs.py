@@ -26,6 +26,7 @@ from hypermpc.predictors.observer import ObserverPredictor
 
 __all__ = [
     "PREDICTOR_NAMES",
+    "PAPER_REFERENCE",
     "HyperDynamicsConfig",
     "HyperPMConfig",
     "ResidualConfig",
@@ -38,6 +39,8 @@ __all__ = [
 
 PREDICTOR_NAMES = ("const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm", "hyperpm_eac")
 """The trainable predictors, in the paper's table order (``oracle`` is MPC-only)."""
+PAPER_REFERENCE = "const_s"
+"""The predictor the paper's prediction tables relate the others to (a system's default)."""
 
 
 @dataclass(frozen=True)
