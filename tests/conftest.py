@@ -60,6 +60,33 @@ def require_f1tenth_log():
     return path
 
 
+def lab_track(name):
+    """A lab track's file from ../shared/data/tracks/lab: a skip without it, a failure under CI."""
+    import os
+
+    from hypermpc.systems.racing.track import lab_track_dir
+
+    folder = lab_track_dir()
+    if folder is None:
+        message = "../shared/data/tracks/lab is not present"
+        if os.environ.get("CI") == "true":
+            pytest.fail(message + " (CI=true: shared/ must be beside the checkout)")
+        pytest.skip(message)
+    return folder / f"{name}.csv"
+
+
+def write_circle_track(path, radius=2.0, points=240, width=0.3,
+                       header="x_m,y_m,w_tr_right_m,w_tr_left_m"):
+    """A TUM-format file of a counter-clockwise circle (no header with ``header=None``)."""
+    angle = np.linspace(0, 2 * np.pi, points, endpoint=False)
+    rows = np.column_stack([radius * np.cos(angle), radius * np.sin(angle),
+                            np.full(points, width), np.full(points, width)])
+    text = (header + "\n" if header is not None else "") + "\n".join(
+        ",".join(f"{v:.6f}" for v in row) for row in rows)
+    path.write_text(text + "\n")
+    return path
+
+
 @pytest.fixture(scope="session")
 def f1tenth_csv():
     return require_f1tenth_log()

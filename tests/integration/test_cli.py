@@ -224,3 +224,17 @@ def test_divergence_exits_with_3_and_keeps_the_run(runner, tmp_path):
                                   str(tmp_path / "strict"), "--preset", "tiny"])
     assert result.exit_code == 2 and "'dq'" in result.output, result.output
     assert not (tmp_path / "strict" / "config.json").exists()
+
+
+def test_generate_racing_writes_the_plants_laps_in_the_logs_columns(runner, tmp_path):
+    pytest.importorskip("slipx")
+    from hypermpc.data import load_dataset
+    from hypermpc.models.car import SINGLE_TRACK
+
+    out = tmp_path / "racing"
+    result = runner.invoke(main, ["generate", "racing", "--out", str(out), "--episodes", "2",
+                                  "--episode-seconds", "2"])
+    assert result.exit_code == 0, result.output
+    dataset = load_dataset(out, SINGLE_TRACK)
+    assert len(dataset.episodes) == 2 and all(135 <= len(ep) <= 200 for ep in dataset.episodes)
+    assert {"fz_fl", "transfer_long", "s", "n"} <= set(dataset.episodes[0].extras)

@@ -12,7 +12,7 @@ from hypermpc.mpc import IpoptOptions, RTIOptions, SQPOptions
 from hypermpc.predictors import HistoryNormaliser, build_predictor
 from hypermpc.predictors.specs import _residual_spec
 
-SYSTEMS = ("pendulum", "drone", "f1tenth")
+SYSTEMS = ("pendulum", "drone", "f1tenth", "racing")
 
 
 def _normaliser(model):

@@ -29,8 +29,8 @@ from hypermpc.systems.f1tenth.data import (
 from hypermpc.systems.f1tenth.report import select_illustration_windows
 from hypermpc.training import TrainConfig
 
-__all__ = ["F1TENTH_SYSTEM", "PAPER_CAR_TABLE", "SIGMA_ABLATION", "deterioration_pct",
-           "select_illustration_windows"]
+__all__ = ["F1TENTH_SYSTEM", "PAPER_CAR_TABLE", "CAR_NETWORKS", "SIGMA_ABLATION",
+           "deterioration_pct", "select_illustration_windows"]
 
 PAPER_CAR_TABLE = {
     "const_s": (0.0240, 0.0), "const_l": (0.0177, 26.25), "hd_s": (0.0501, -108.75),
@@ -48,17 +48,18 @@ SIGMA_ABLATION = {s: "hyperpm" if s == _HYPERPM.sigma_robust else f"hyperpm_sigm
 """σ_robust -> run name (0.5, the paper's choice, is ``hyperpm``). The name only labels the
 run: :func:`hypermpc.predictors.build_predictor` builds the architecture."""
 
-_PAPER_NETWORKS = PaperPredictors(_HYPERPM, hd_s=HyperDynamicsConfig(16, 128),
-                                  hd_l=HyperDynamicsConfig(16, 128),
-                                  res=ResidualConfig((64,), (0, 1, 2)), n_reg=0.2,
-                                  batch_sizes={"hd_l": 256})
-_SIGMA_RUNS = tuple(replace(_PAPER_NETWORKS.spec("hyperpm"), name=n,
+CAR_NETWORKS = PaperPredictors(_HYPERPM, hd_s=HyperDynamicsConfig(16, 128),
+                              hd_l=HyperDynamicsConfig(16, 128),
+                              res=ResidualConfig((64,), (0, 1, 2)), n_reg=0.2,
+                              batch_sizes={"hd_l": 256})
+"""The paper's car networks (appendix D.3), also those of the simulated car (racing)."""
+_SIGMA_RUNS = tuple(replace(CAR_NETWORKS.spec("hyperpm"), name=n,
                             architecture=replace(_HYPERPM, sigma_robust=s))
                     for s, n in SIGMA_ABLATION.items() if n != "hyperpm")
 # Training order: const_l first (the others start from it), the HyperPM-sized runs early.
-_PREDICTORS = _PAPER_NETWORKS.specs(("const_l", "const_s", "hyperpm",
-                                     *(s.name for s in _SIGMA_RUNS), "hd_l", "hyperpm_eac",
-                                     "res", "hd_s"), others=_SIGMA_RUNS)
+_PREDICTORS = CAR_NETWORKS.specs(("const_l", "const_s", "hyperpm",
+                                  *(s.name for s in _SIGMA_RUNS), "hd_l", "hyperpm_eac",
+                                  "res", "hd_s"), others=_SIGMA_RUNS)
 _WINDOWS = dict(history=F1TENTH_HISTORY, horizon=F1TENTH_HORIZON, stride_train=F1TENTH_STRIDE,
                 stride_val=F1TENTH_STRIDE, stride_test=F1TENTH_STRIDE, n_episodes=0)
 PAPER = Preset("paper", train=TrainConfig(epochs=2000), predictors=_PREDICTORS, **_WINDOWS)

@@ -352,7 +352,7 @@ class Car:
     @property
     def wheel_speed(self) -> float:
         """Mean wheel speed times the tyre radius [m/s]."""
-        return float(np.mean(list(self._state.omega_w))) * self.config.wheel_radius
+        return 0.25 * sum(self._state.omega_w) * self.config.wheel_radius
 
     @property
     def state(self) -> CarState:

@@ -19,6 +19,7 @@ Frenet coordinates ``(s, n, μ)``: arc length along the centre line, signed late
 
 from __future__ import annotations
 
+import functools
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -121,18 +122,24 @@ class Track:
     spline: tuple
     spline_arc: np.ndarray
 
-    def _interp(self, values, s):
-        s = np.mod(np.asarray(s, float), self.length)
-        ext = np.append(self.s, self.length)
-        return np.interp(s, ext, np.append(values, values[0]))
+    @functools.cached_property
+    def _closed(self) -> dict[str, np.ndarray]:
+        # the samples with the first repeated at s = length, for periodic interpolation
+        return {name: np.append(getattr(self, name), getattr(self, name)[0])
+                for name in ("curvature", "width_left", "width_right")} | {
+                    "s": np.append(self.s, self.length)}
+
+    def _interp(self, name: str, s):
+        closed = self._closed
+        return np.interp(np.mod(np.asarray(s, float), self.length), closed["s"], closed[name])
 
     def curvature_at(self, s) -> np.ndarray:
         """Curvature at arc lengths ``s`` (any, taken modulo the length) [1/m]."""
-        return self._interp(self.curvature, s)
+        return self._interp("curvature", s)
 
     def widths_at(self, s) -> tuple[np.ndarray, np.ndarray]:
         """``(left, right)`` boundary distances at ``s`` [m]."""
-        return self._interp(self.width_left, s), self._interp(self.width_right, s)
+        return self._interp("width_left", s), self._interp("width_right", s)
 
     def _u(self, s):
         s = np.mod(np.asarray(s, float), self.length)
@@ -153,7 +160,7 @@ class Track:
         n = np.asarray(n, float)
         return xc - n * np.sin(psi), yc + n * np.cos(psi), _wrap(psi + np.asarray(mu, float))
 
-    def to_frenet(self, x, y, yaw=0.0, iterations: int = 3
+    def to_frenet(self, x, y, yaw=0.0, iterations: int = 2
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cartesian ``(x, y, yaw)`` → Frenet ``(s, n, μ)``: the nearest sample, then Newton
         steps on the spline to the foot of the perpendicular. Arrays of any (equal) shape.

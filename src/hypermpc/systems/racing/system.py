@@ -1,0 +1,52 @@
+"""Racing: the simulated lab car (slipx double track) — prediction on its driving data.
+
+The plant (:mod:`hypermpc.systems.racing.plant`) has load transfer, load-sensitive and
+relaxing tyres, a servo, a drivetrain and a delay that the single-track model does not; its
+data (:mod:`hypermpc.systems.racing.data`) are a randomised driver's laps of three lab
+tracks in the real logs' columns. The predictors are the paper's car networks (appendix
+D.3, :data:`hypermpc.systems.f1tenth.system.CAR_NETWORKS`) on the same single-track model
+and windows as the real logs. The closed-loop race is not built yet (``docs/racing.md``).
+"""
+
+from __future__ import annotations
+
+from hypermpc.experiment import Check, DataSource, Option, Preset, System, tiny_preset
+from hypermpc.models.car import SINGLE_TRACK
+from hypermpc.systems.f1tenth.data import F1TENTH_HISTORY, F1TENTH_HORIZON, F1TENTH_STRIDE
+from hypermpc.systems.f1tenth.system import CAR_NETWORKS
+from hypermpc.systems.racing.data import generate_racing_data
+from hypermpc.training import TrainConfig
+
+__all__ = ["RACING_SYSTEM", "PAPER", "QUICK", "TINY"]
+
+_PAPER_CAR = {"const_s": 0.0240, "const_l": 0.0177, "hd_s": 0.0501, "hd_l": 0.0137,
+              "res": 0.0091, "hyperpm": 0.0123, "hyperpm_eac": 0.0147}
+"""The paper's car prediction table (on the real car's logs, not this plant's)."""
+_PREDICTORS = CAR_NETWORKS.specs(("const_l", "const_s", "hyperpm", "hd_l", "hyperpm_eac",
+                                  "res", "hd_s"))
+_WINDOWS = dict(history=F1TENTH_HISTORY, horizon=F1TENTH_HORIZON, stride_train=F1TENTH_STRIDE,
+                stride_val=F1TENTH_STRIDE, stride_test=F1TENTH_STRIDE)
+PAPER = Preset("paper", train=TrainConfig(epochs=2000), predictors=_PREDICTORS,
+               n_episodes=120, **_WINDOWS)
+QUICK = Preset("quick", train=TrainConfig(epochs=12, steps_per_epoch=150, lr=5e-3,
+                                          lr_schedule="cosine"),
+               predictors=_PREDICTORS, n_episodes=60,
+               steps={"const_l": (6, 100), "const_s": (6, 100), "hd_s": (6, 100)}, **_WINDOWS)
+"""1800 steps per network model (600 for the cheap ones), cosine decay from 5e-3."""
+TINY = tiny_preset(QUICK, history=10, horizon=20, stride_train=20, stride_val=40,
+                   stride_test=40, n_episodes=6)
+"""For tests: a few short episodes, a short horizon, a handful of steps."""
+
+RACING_SYSTEM = System(
+    name="racing", title="Racing — the simulated lab car (prediction; the race is in progress)",
+    model=SINGLE_TRACK, state_weights=(1.0, 1.0, 1.0),
+    presets={"quick": QUICK, "paper": PAPER, "tiny": TINY},
+    data=DataSource(generate=generate_racing_data, options=(
+        Option("--episode-seconds", "Episode length, s.", "episode_s", float, 1.0),)),
+    paper={n: {"error": e} for n, e in _PAPER_CAR.items()},
+    paper_title="\"Long-horizon prediction error for F1TENTH car\" (the real car's logs)",
+    description="slipx's double-track car set up as the lab car, driven by a randomised "
+    "pure-pursuit driver around three lab tracks at 100 Hz.",
+    checks=(Check("hyperpm", "<=", 0.85, "const_l", paper=0.695),
+            Check("hyperpm", "<", 1.0, "hd_l", paper=0.898)),
+    proposed="hyperpm", docs="docs/racing.md")
