@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 from pathlib import Path
@@ -507,3 +508,53 @@ def test_invalid_json_and_both_schema_files(tmp_path):
         load_dataset(tmp_path / "empty", PENDULUM)
     with pytest.raises(DataError, match="does not exist"):
         load_dataset(tmp_path / "missing", PENDULUM)
+
+
+def _planned_episodes(n_episodes=2, steps=30, horizon=7, nu=2):
+    from hypermpc.data import Episode
+
+    rng = np.random.default_rng(3)
+    return [Episode(str(k), np.arange(steps) * 0.01, rng.normal(size=(steps, 2)),
+                    rng.normal(size=(steps, nu)), {"hidden": rng.normal(size=steps)},
+                    planned=rng.normal(size=(steps, horizon, nu)))
+            for k in range(n_episodes)]
+
+
+def test_planned_controls_round_trip_in_the_loaded_schemas_control_order(tmp_path):
+    from hypermpc.data import PLANNED_FILE, DatasetSchema, load_dataset, save_dataset
+    from hypermpc.models import DynamicsModel, Parameter, Variable
+
+    model = DynamicsModel(name="two_inputs", states=(Variable("a", "m"), Variable("b", "m")),
+                          controls=(Variable("u1", "N"), Variable("u2", "N")),
+                          parameters=(Parameter("k", "-", 1.0),),
+                          dynamics=lambda ops, x, u, th: ops.stack([u[0], u[1]]))
+    episodes = _planned_episodes()
+    # the schema lists the controls in the other order than the model
+    schema = DatasetSchema(model="two_inputs", sample_time=0.01, states={"a": "a", "b": "b"},
+                           controls={"u2": "u2", "u1": "u1"}, extras={"hidden": "hidden"})
+    save_dataset(tmp_path / "d", episodes, schema)
+    assert (tmp_path / "d" / PLANNED_FILE).is_file()
+    loaded = load_dataset(tmp_path / "d", model)
+    for saved, back in zip(episodes, loaded, strict=True):
+        np.testing.assert_array_equal(back.controls, saved.controls[:, ::-1])
+        np.testing.assert_array_equal(back.planned, saved.planned[:, :, ::-1])  # float32
+    # saving data without plans into the folder removes the plans of the data it replaces
+    save_dataset(tmp_path / "d", [dataclasses.replace(e, planned=None) for e in episodes],
+                 schema)
+    assert not (tmp_path / "d" / PLANNED_FILE).exists()
+    assert all(e.planned is None for e in load_dataset(tmp_path / "d", model))
+
+
+def test_plans_of_some_episodes_only_or_of_the_wrong_shape_are_refused(tmp_path):
+    from hypermpc.data import DataError, DatasetSchema, Episode, save_dataset
+
+    episodes = _planned_episodes(nu=1)
+    schema = DatasetSchema(model="m", sample_time=0.01, states={"a": "a", "b": "b"},
+                           controls={"u": "u"}, extras={"hidden": "hidden"})
+    with pytest.raises(DataError, match="no planned controls but others have"):
+        save_dataset(tmp_path / "d", [episodes[0], dataclasses.replace(episodes[1],
+                                                                      planned=None)], schema)
+    assert not (tmp_path / "d").exists()  # nothing written
+    with pytest.raises(DataError, match=r"planned must have shape \[T=30, H, nu=1\]"):
+        Episode("x", np.arange(30) * 0.01, np.zeros((30, 2)), np.zeros((30, 1)),
+                planned=np.zeros((29, 5, 1)))

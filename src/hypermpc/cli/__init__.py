@@ -202,10 +202,13 @@ def _control_params(system) -> list[click.Parameter]:
 @click.option("--force", is_flag=True, help="Control with a run that diverged or never "
               "improved on its initial weights.")
 @click.option("--overwrite", is_flag=True, help="Replace a control.json already in --out.")
+@click.option("--log-data", is_flag=True, help="Also write the episodes as a dataset in "
+              "OUT/data (states, applied controls, hidden signals, and the planned controls "
+              "the predictor was given), to train on.")
 @click.pass_context
 @_user_errors
 def control(ctx, system, run_dir, out_dir, episodes, seed, oracle, data_path, force, overwrite,
-            task, preset, **extra):
+            log_data, task, preset, **extra):
     """Closed loop with HyperMPC: a trained predictor feeds stage-wise θ to the MPC."""
     from dataclasses import replace
 
@@ -220,7 +223,7 @@ def control(ctx, system, run_dir, out_dir, episodes, seed, oracle, data_path, fo
         settings = replace(settings, seed=seed)
     out = _writable_folder(out_dir)
     report = run_control(sysdef, decl, settings, run_dir, out, oracle=oracle, force=force,
-                         overwrite=overwrite, data_path=data_path, log=_echo)
+                         overwrite=overwrite, data_path=data_path, log_data=log_data, log=_echo)
     s = report["mpc"][report["controller"]]
     click.echo(f"{report['controller']}: cost {s['cost_mean']:.2f} ± {s['cost_std']:.2f}, "
                f"success {100 * s['success_rate']:.0f} %, solver failures in "
@@ -228,8 +231,10 @@ def control(ctx, system, run_dir, out_dir, episodes, seed, oracle, data_path, fo
                f"({100 * s['failed_step_fraction']:.1f} % of steps), solve "
                f"{s['solve_ms_median']:.2f} ms median (p95 {s['solve_ms_p95']:.2f}), "
                f"{100 * s['over_period_step_fraction']:.1f} % of steps over the control "
-               f"period; wrote {out / 'control.json'} and "
-               f"{', '.join(report['figures'])}")
+               f"period; wrote {out / 'control.json'}"
+               + (f", the episodes as a dataset in {out / report['data']}"
+                  if "data" in report else "")
+               + f" and {', '.join(report['figures'])}")
 
 if __name__ == "__main__":
     main()

@@ -1,8 +1,9 @@
 """Data layer: dataset schemas, loading/saving logged episodes, splits and windows."""
 
-from hypermpc.data.loading import Dataset, Episode, load_dataset, save_dataset
+from hypermpc.data.loading import PLANNED_FILE, Dataset, Episode, load_dataset
+from hypermpc.data.saving import save_dataset
 from hypermpc.data.schema import DataError, DatasetSchema, DataWarning, find_schema_file
-from hypermpc.data.windows import Windows, make_windows, split_episodes
+from hypermpc.data.windows import FutureControls, Windows, make_windows, split_episodes
 
 __all__ = [
     "DataError",
@@ -16,4 +17,6 @@ __all__ = [
     "split_episodes",
     "Windows",
     "make_windows",
+    "FutureControls",
+    "PLANNED_FILE",
 ]

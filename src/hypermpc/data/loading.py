@@ -1,4 +1,5 @@
-"""Load and save datasets of logged episodes (CSV or Parquet plus a schema file).
+"""Load datasets of logged episodes (CSV or Parquet plus a schema file); saving is in
+:mod:`hypermpc.data.saving`.
 
 Two layouts are supported (the README's "Your own data"):
 
@@ -22,8 +23,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
+import hypermpc.data.planned as planned_io
 from hypermpc.data._checks import (
     Locator,
     check_finite,
@@ -36,18 +37,18 @@ from hypermpc.data._files import read_table, relative, resolve_files, strip_suff
 from hypermpc.data.schema import (
     DataError,
     DatasetSchema,
-    _replace,
-    atomic_write,
     find_schema_file,
 )
 
 if TYPE_CHECKING:
     from hypermpc.models import DynamicsModel
 
-__all__ = ["DataError", "Episode", "Dataset", "load_dataset", "save_dataset"]
+__all__ = ["DataError", "Episode", "Dataset", "load_dataset", "PLANNED_FILE", "SAVED_FILE"]
 
 SAVED_FILE = "episodes.parquet"
-"""File name written by :func:`save_dataset`."""
+"""File name written by :func:`hypermpc.data.save_dataset`."""
+PLANNED_FILE = "planned.npz"
+"""Beside the schema: the planned controls of a closed-loop log (:attr:`Episode.planned`)."""
 
 
 # --------------------------------------------------------------------------------------
@@ -68,6 +69,9 @@ class Episode:
         controls: ``[T, nu]`` controls, columns in the order of the schema's ``controls``.
         extras: extra channels by name, each ``[T]``.
         source: file the episode was read from (relative to the schema's folder), or ``""``.
+        planned: for a closed-loop log, ``[T, H_p, nu]`` the planned controls the predictor
+            was given at each sample (on the sample grid, float32), beside the applied
+            ``controls``; None for other data.
 
     Raises:
         DataError: if the array shapes are inconsistent.
@@ -79,6 +83,7 @@ class Episode:
     controls: np.ndarray
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     source: str = ""
+    planned: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -103,6 +108,12 @@ class Episode:
                     f"episode {self.id!r}: extra {name!r} must have shape [T={n}], got {a.shape}"
                 )
             extras[str(name)] = a
+        if self.planned is not None:
+            p = np.asarray(self.planned, dtype=np.float32)
+            if p.ndim != 3 or p.shape[0] != n or p.shape[2] != u.shape[1]:
+                raise DataError(f"episode {self.id!r}: planned must have shape [T={n}, H, "
+                                f"nu={u.shape[1]}], got {p.shape}")
+            set_(self, "planned", p)
         set_(self, "t", t)
         set_(self, "states", x)
         set_(self, "controls", u)
@@ -358,84 +369,6 @@ def load_dataset(path: str | os.PathLike[str], model: DynamicsModel,
             f"{min_length} are required (history + horizon){others}. Remove the short "
             "episodes or use a shorter history/horizon."
         )
+    if (root / PLANNED_FILE).exists():
+        episodes = planned_io.attach(root / PLANNED_FILE, episodes, schema)
     return Dataset(schema, tuple(episodes))
-
-
-def save_dataset(folder: str | os.PathLike[str], dataset_or_episodes: Dataset | Sequence[Episode],
-                 schema: DatasetSchema | None = None) -> Path:
-    """Write episodes as ``episodes.parquet`` plus ``schema.json``, both atomically.
-
-    The written schema is ``schema`` with ``files = ["episodes.parquet"]``,
-    ``episode_column = "episode"`` and ``time_column = "t"``; the other columns keep the
-    schema's column names. ``load_dataset(folder, model)`` returns the same ids, times,
-    states, controls and extras (bit-exact float64).
-
-    Args:
-        folder: target folder (created if needed).
-        dataset_or_episodes: a :class:`Dataset` or a sequence of :class:`Episode` whose array
-            columns follow the order of ``schema.states``/``schema.controls``.
-        schema: the schema; defaults to the dataset's own (required for a bare sequence).
-
-    Returns:
-        The folder path.
-
-    Raises:
-        DataError: if there is nothing to save, no schema, the episodes do not match the
-            schema or hold NaN/inf or non-uniform time, a column would be ambiguous, or the
-            folder already holds a ``schema.toml``.
-    """
-    folder = Path(folder)
-    if isinstance(dataset_or_episodes, Dataset):
-        episodes = dataset_or_episodes.episodes
-        schema = schema if schema is not None else dataset_or_episodes.schema
-    else:
-        episodes = tuple(dataset_or_episodes)
-        if schema is None:
-            raise DataError("save_dataset: pass the schema when saving a sequence of episodes")
-    if not episodes:
-        raise DataError("save_dataset: no episodes to save")
-    units = dict(schema.units)
-    if schema.time_column is not None and schema.time_column in units:
-        units["t"] = units.pop(schema.time_column)
-    out_schema = _replace(schema, files=(SAVED_FILE,), episode_column="episode",
-                          time_column="t", units=units)
-    Dataset(out_schema, episodes)  # shape and id checks
-
-    for ep in episodes:
-        loc = Locator(ep.source or "<memory>", False, None, label="episode " + repr(ep.id)
-                       + " from")
-        chans = np.concatenate([ep.t[:, None], ep.states, ep.controls,
-                                *[v[:, None] for v in ep.extras.values()]], axis=1)
-        names = ["t", *schema.states, *schema.controls, *ep.extras]
-        check_finite(chans, names, loc)
-        check_time(ep.t, schema.sample_time, schema.time_tolerance, "t", loc)
-
-    columns: dict[str, np.ndarray] = {
-        "episode": np.repeat(np.array([ep.id for ep in episodes], dtype=object),
-                             [len(ep) for ep in episodes]),
-        "t": np.concatenate([ep.t for ep in episodes]),
-    }
-    channel_data = [(col, np.concatenate([ep.states[:, k] for ep in episodes]))
-                    for k, col in enumerate(schema.states.values())]
-    channel_data += [(col, np.concatenate([ep.controls[:, k] for ep in episodes]))
-                     for k, col in enumerate(schema.controls.values())]
-    channel_data += [(col, np.concatenate([ep.extras[name] for ep in episodes]))
-                     for name, col in schema.extras.items()]
-    for col, data in channel_data:
-        if col in columns and not np.array_equal(columns[col], data):
-            raise DataError(
-                f"save_dataset: column {col!r} would hold two different channels; give each "
-                "channel its own column in the schema"
-            )
-        columns[col] = data
-
-    folder.mkdir(parents=True, exist_ok=True)
-    if (folder / "schema.toml").exists():
-        raise DataError(
-            f"save_dataset: folder '{folder}' already holds schema.toml; save to another folder "
-            "or remove it"
-        )
-    frame = pd.DataFrame(columns)
-    atomic_write(folder / SAVED_FILE, lambda tmp: frame.to_parquet(tmp, index=False))
-    out_schema.save(folder / "schema.json")
-    return folder

@@ -17,13 +17,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
 from hypermpc.data.loading import Dataset, Episode
 from hypermpc.data.schema import DataError
 
-__all__ = ["split_counts", "split_episodes", "Windows", "make_windows"]
+__all__ = ["split_counts", "split_episodes", "Windows", "make_windows", "FutureControls"]
 
 
 def split_counts(n: int, fractions: Sequence[float] = (0.7, 0.2, 0.1)
@@ -167,8 +168,21 @@ def _check_int(name: str, value: object, minimum: int) -> int:
     return int(value)
 
 
+class FutureControls(StrEnum):
+    """Which controls a window's horizon holds.
+
+    ``APPLIED``: the controls applied over the horizon (every dataset). ``PLANNED``: the
+    planned controls the predictor was given at the window's first horizon sample
+    (closed-loop logs, :attr:`~hypermpc.data.Episode.planned`): a predictor trained on them
+    learns what happens to the plans it is actually given, not to the controls applied.
+    """
+
+    APPLIED = "applied"
+    PLANNED = "planned"
+
+
 def make_windows(dataset_or_episodes: Dataset | Sequence[Episode], history: int, horizon: int,
-                 stride: int) -> Windows:
+                 stride: int, future: FutureControls = FutureControls.APPLIED) -> Windows:
     """Cut every episode into windows; no window spans two episodes.
 
     For each episode, the current index ``i`` runs over
@@ -181,6 +195,7 @@ def make_windows(dataset_or_episodes: Dataset | Sequence[Episode], history: int,
         history: history length T_o [samples], >= 0.
         horizon: horizon length H [samples], >= 1.
         stride: step between consecutive windows' ``i`` [samples], >= 1.
+        future: the horizon's controls: applied, or the plans of a closed-loop log.
 
     Returns:
         The windows, grouped by episode in input order, ``i`` increasing within an episode.
@@ -205,6 +220,16 @@ def make_windows(dataset_or_episodes: Dataset | Sequence[Episode], history: int,
                 f"{episodes[0].id!r}"
             )
 
+    future = FutureControls(future)
+    if future is FutureControls.PLANNED:
+        for ep in episodes:
+            if ep.planned is None:
+                raise DataError(f"make_windows: episode {ep.id!r} has no planned controls; "
+                                "windows of planned controls need a closed-loop log")
+            if ep.planned.shape[1] < horizon:
+                raise DataError(f"make_windows: episode {ep.id!r} holds plans of "
+                                f"{ep.planned.shape[1]} samples, shorter than the horizon "
+                                f"{horizon}")
     hist_off = np.arange(-history, 0)
     hor_off = np.arange(horizon)
     starts = [np.arange(history, len(ep) - horizon + 1, stride) for ep in episodes]
@@ -237,7 +262,9 @@ def make_windows(dataset_or_episodes: Dataset | Sequence[Episode], history: int,
         hi = st[:, None] + hist_off[None, :]  # [n, T_o]
         fi = st[:, None] + hor_off[None, :]  # [n, H]
         hx[rows], hu[rows] = ep.states[hi], ep.controls[hi]
-        u[rows], x[rows] = ep.controls[fi], ep.states[fi]
+        u[rows] = (ep.controls[fi] if future is FutureControls.APPLIED
+                   else ep.planned[st, :horizon])
+        x[rows] = ep.states[fi]
         episode[rows], start[rows] = e, st
         for k in extra_names:
             ext[k][rows], hext[k][rows] = ep.extras[k][fi], ep.extras[k][hi]

@@ -13,9 +13,37 @@ from hypermpc.mpc.closed_loop import episode_record, run_controller
 from hypermpc.training.checkpoint import CheckpointError, RunHistory
 from hypermpc.training.run_config import RunConfig
 
-__all__ = ["run_control", "check_controllable"]
+__all__ = ["run_control", "check_controllable", "save_closed_loop_data", "DATA_FOLDER"]
 
 CONTROL_FILE = "control.json"
+DATA_FOLDER = "data"
+"""The dataset of a ``control --log-data`` run, inside its output folder."""
+
+
+def save_closed_loop_data(folder: Path, episodes, task, config: RunConfig) -> Path:
+    """Closed-loop episodes (run with ``keep_data``) as a dataset of the predictor's model:
+    its states and the applied controls per step, the plant's hidden signals as extras and
+    the planned controls the predictor was given (``planned.npz``).
+
+    Raises:
+        ConfigError: the task's control period is not the run's sample time (the episodes
+            would not window like its training data).
+    """
+    from hypermpc.data import DatasetSchema, save_dataset
+    from hypermpc.errors import ConfigError
+    from hypermpc.mpc.closed_loop_data import dataset_episodes
+
+    if abs(task.period - config.sample_time) > 1e-9 * config.sample_time:
+        raise ConfigError(f"the task's control period {task.period} s is not the run's sample "
+                          f"time {config.sample_time} s: its episodes would not window like "
+                          "the training data")
+    model = task.model
+    data = dataset_episodes(episodes, task.period)
+    schema = DatasetSchema(model=model.name, sample_time=task.period,
+                           states={n: n for n in model.state_names},
+                           controls={n: n for n in model.control_names},
+                           extras={n: n for n in data[0].extras})
+    return save_dataset(folder, data, schema)
 
 
 def check_controllable(system: System, run_dir: str | Path, force: bool = False) -> RunConfig:
@@ -45,7 +73,7 @@ def check_controllable(system: System, run_dir: str | Path, force: bool = False)
 
 def run_control(system: System, decl: ClosedLoop, settings, run_dir: str | Path, out: Path,
                 *, oracle: str | None = None, force: bool = False, overwrite: bool = False,
-                data_path=None, log=print) -> dict:
+                data_path=None, log_data: bool = False, log=print) -> dict:
     """Run every episode of the task with one controller; write ``control.json`` + figures.
 
     Args:
@@ -58,6 +86,8 @@ def run_control(system: System, decl: ClosedLoop, settings, run_dir: str | Path,
         overwrite: replace an earlier ``control.json`` in ``out``.
         data_path: the data of a task that takes its episodes from data (default: the data
             the run was trained on).
+        log_data: also write the episodes as a dataset of the predictor's model in
+            ``out/data`` (:func:`save_closed_loop_data`).
         log: one-line printer.
 
     Returns:
@@ -75,7 +105,8 @@ def run_control(system: System, decl: ClosedLoop, settings, run_dir: str | Path,
         from hypermpc.experiment.job_functions import make_task
 
         task = make_task(system, decl, settings, data_path or config.data.get("path"))
-        result = run_controller(task, run_dir, oracle=oracle, name=name, log=log)
+        result = run_controller(task, run_dir, oracle=oracle, name=name, log=log,
+                                keep_data=log_data)
         figures = ([] if decl.figure is None else
                    closed_loop_figures(out / "figures", decl, task, {name: result}))
         report = {"system": system.name, "task": decl.name, "controller": name,
@@ -84,5 +115,8 @@ def run_control(system: System, decl: ClosedLoop, settings, run_dir: str | Path,
                   "episodes": [episode_record(e) for e in result["episodes"]],
                   "figures": [str(Path(p).relative_to(out)) for p in figures],
                   "environment": environment()}
+        if log_data:
+            save_closed_loop_data(out / DATA_FOLDER, result["episodes"], task, config)
+            report["data"] = DATA_FOLDER
         atomic_write_json(out / CONTROL_FILE, report)
     return report

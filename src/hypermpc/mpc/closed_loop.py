@@ -240,6 +240,10 @@ class EpisodeResult:
         plans: with ``keep_plans``, every step's :class:`~hypermpc.mpc.solver.Plan` (the
             prediction the applied control came from); otherwise None.
         stage_theta: with ``keep_plans``, ``[T, N, P]`` the stage-wise θ of every step.
+        predictor_states: with ``keep_data``, ``[T + 1, nx]`` the predictor model's states
+            as its history recorded them (:meth:`Task.predictor_state`); otherwise None.
+        planned: with ``keep_data``, ``[T, H, nu]`` the planned controls the predictor was
+            given at every step (on its sample grid); otherwise None.
     """
 
     x0: np.ndarray
@@ -259,6 +263,8 @@ class EpisodeResult:
     period_ms: float = float("nan")
     plans: list | None = None
     stage_theta: np.ndarray | None = None
+    predictor_states: np.ndarray | None = None
+    planned: np.ndarray | None = None
 
     @property
     def over_period_steps(self) -> int:
@@ -275,17 +281,21 @@ class EpisodeResult:
 
 
 def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
-                keep_plans: bool = False) -> EpisodeResult:
+                keep_plans: bool = False, keep_data: bool = False) -> EpisodeResult:
     """One episode from ``initial``: observe, predict θ, solve, apply, every period.
 
     ``keep_plans`` also records every step's plan and stage-wise θ (to see what the
-    controller expected at each step; ``N·(nx + nu + P)`` numbers a step)."""
+    controller expected at each step; ``N·(nx + nu + P)`` numbers a step); ``keep_data``
+    what a dataset of the episode needs
+    (:func:`hypermpc.mpc.closed_loop_data.dataset_episodes`): the predictor's states
+    and the planned controls it was given (``H·nu`` numbers a step)."""
     initial = np.asarray(initial, dtype=float)
     obs = plant.reset(task.begin_episode(initial))
     last = task.initial_control()
     controller.reset(task.predictor_state(obs), last)
     T = task.n_steps
     states, hidden, thetas, plans, stage_theta = [], [], [], [], []
+    predictor_states, planned = [], []
     applied = np.zeros((T, last.shape[0]))
     solve_ms, inference_ms = np.zeros(T), np.zeros(T)
     failed, inexact, retried, over_budget, outside, statuses = 0, 0, 0, 0, 0, {}
@@ -293,6 +303,9 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
         x = task.mpc_state(obs, last)
         states.append(x)
         hidden.append(plant.hidden())
+        if keep_data:
+            predictor_states.append(task.predictor_state(obs))
+            planned.append(controller.planned())
         plan, info = controller.step(x, task.reference(t))
         control = task.applied_control(plan)
         applied[t] = control
@@ -313,6 +326,8 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
         last = control
     states.append(task.mpc_state(obs, last))
     hidden.append(plant.hidden())
+    if keep_data:
+        predictor_states.append(task.predictor_state(obs))
     states = np.asarray(states)
     signals = {k: np.array([h[k] for h in hidden], dtype=float) for k in hidden[0]}
     return EpisodeResult(x0=initial, states=states, applied=applied, hidden=signals,
@@ -321,7 +336,9 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
                          statuses=statuses, inexact_steps=inexact, retried_steps=retried,
                          over_budget_steps=over_budget, theta_out_of_range_steps=outside,
                          period_ms=task.period * 1e3, plans=plans if keep_plans else None,
-                         stage_theta=np.asarray(stage_theta) if keep_plans else None)
+                         stage_theta=np.asarray(stage_theta) if keep_plans else None,
+                         predictor_states=np.asarray(predictor_states) if keep_data else None,
+                         planned=np.asarray(planned, np.float32) if keep_data else None)
 
 
 def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str | None = None
@@ -358,8 +375,11 @@ def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str |
 
 
 def run_controller(task: Task, run_dir: str | Path, *, oracle: str | None = None,
-                   initial: np.ndarray | None = None, name: str = "", log=None) -> dict:
-    """Every episode of one controller from the task's initial conditions.
+                   initial: np.ndarray | None = None, name: str = "", log=None,
+                   keep_data: bool = False) -> dict:
+    """Every episode of one controller from the task's initial conditions (``keep_data``:
+    with what
+    :func:`hypermpc.mpc.closed_loop_data.dataset_episodes` needs).
 
     Returns:
         ``{"summary": summarise(...) + seconds and solver builds, "episodes":
@@ -371,7 +391,7 @@ def run_controller(task: Task, run_dir: str | Path, *, oracle: str | None = None
     initial = task.initial_conditions() if initial is None else np.asarray(initial, float)
     episodes = []
     for k, x0 in enumerate(initial):
-        episode = run_episode(controller, plant, task, x0)
+        episode = run_episode(controller, plant, task, x0, keep_data=keep_data)
         episodes.append(episode)
         if log is not None:
             log(f"  [{name or oracle or Path(run_dir).name}] episode {k + 1}/{len(initial)}: "
