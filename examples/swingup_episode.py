@@ -15,8 +15,8 @@ the unseen state.
 ``RUNS`` is the folder of run directories that ``hypermpc reproduce pendulum`` writes
 (``<out>/runs``). The episode's initial state comes from the swing-up's seeded draw
 (``--seed``, the preset's 42 by default), so ``--episode 11`` is the 12th episode of
-``results.json``. ``docs/pendulum.md`` ("The episode HyperPM loses") shows the output for
-the quick run.
+``results.json``. ``docs/pendulum.md`` ("The episode HyperPM loses") explains what the
+output shows.
 """
 
 from __future__ import annotations
