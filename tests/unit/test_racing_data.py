@@ -59,3 +59,22 @@ def test_an_episode_that_leaves_the_track_ends_there(tmp_path):
 def test_a_bad_driver_setting_names_the_field(kwargs, words):
     with pytest.raises(ConfigError, match=words):
         DriverConfig(**kwargs)
+
+
+def test_the_true_l_r_puts_the_models_front_load_on_the_plants(tmp_path):
+    from hypermpc.models.car import GRAVITY, SINGLE_TRACK, WHEELBASE
+    from hypermpc.systems.racing.report import true_l_r
+
+    track = load_track(write_circle_track(tmp_path / "ring.csv", radius=3.0, width=0.5))
+    car = Car()
+    episode = drive_episode(track, np.random.default_rng(0), "0",
+                            DriverConfig(episode_s=4.0, grip_fraction=(0.6, 0.6)), car)
+    windows = make_windows([episode], 10, 20, stride=5)
+    truth = true_l_r(windows, 0.01)
+    l_r = truth[..., SINGLE_TRACK.parameter_index("l_r")]
+    front = windows.extras["fz_fl"] + windows.extras["fz_fr"]
+    np.testing.assert_allclose(MASS * GRAVITY * l_r / WHEELBASE, front, rtol=1e-12)
+    assert np.isnan(np.delete(truth, SINGLE_TRACK.parameter_index("l_r"), axis=-1)).all()
+    # accelerating from the start speed moves load to the rear: l_r below the static one
+    static = car.config.l_r * PLANT_GRAVITY / GRAVITY
+    assert l_r[0, 0] < static and abs(np.median(l_r) - static) < 0.05 * static

@@ -14,6 +14,7 @@ from hypermpc.experiment import Check, DataSource, Option, Preset, System, tiny_
 from hypermpc.models.car import SINGLE_TRACK
 from hypermpc.systems.f1tenth.data import F1TENTH_HISTORY, F1TENTH_HORIZON, F1TENTH_STRIDE
 from hypermpc.systems.f1tenth.system import CAR_NETWORKS
+from hypermpc.systems.racing import report
 from hypermpc.systems.racing.data import generate_racing_data
 from hypermpc.training import TrainConfig
 
@@ -49,4 +50,4 @@ RACING_SYSTEM = System(
     "pure-pursuit driver around three lab tracks at 100 Hz.",
     checks=(Check("hyperpm", "<=", 0.85, "const_l", paper=0.695),
             Check("hyperpm", "<", 1.0, "hd_l", paper=0.898)),
-    proposed="hyperpm", docs="docs/racing.md")
+    sections=report.sections(), proposed="hyperpm", docs="docs/racing.md")
