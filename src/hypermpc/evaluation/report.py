@@ -34,8 +34,7 @@ def _fmt(value, spec: str = ".3f") -> str:
 
 
 def prediction_table(metrics: Mapping[str, PredictionMetrics | Mapping],
-                     paper: Mapping[str, Mapping] | None = None, reference: str = "const_s"
-                     ) -> str:
+                     paper: Mapping[str, Mapping] | None = None, *, reference: str) -> str:
     """Markdown table: our error ± std and improvement beside the paper's numbers.
 
     Args:

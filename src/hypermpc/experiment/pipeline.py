@@ -325,9 +325,12 @@ def evaluate_runs(data_path: str | Path, run_dirs, *, split: str = "test",
     names = [r["config"].name for r in results.values()]
     if reference is not None and reference not in results and reference not in names:
         raise ConfigError(f"--reference {reference}: not among the runs {list(results)}")
-    if reference is None:
+    if reference is None:  # the system's, else the first constant model (a type, not a name)
+        from hypermpc.predictors import ConstantPredictor
+
         reference = system.reference if system.reference in names else next(
-            (n for n in names if n.startswith("const_")), None)
+            (r["config"].name for r in results.values()
+             if isinstance(r["predictor"], ConstantPredictor)), None)
     ref = next((r for k, r in results.items()
                 if reference is not None and reference in (k, r["config"].name)), None)
     for res in results.values():
