@@ -12,7 +12,10 @@ The step's arithmetic is XLA's cost analysis of the compiled step (``flops``); t
 rate is compared with a float32 matrix product measured in the same run (the rate this
 machine attains on dense arithmetic), so ``*_roofline_fraction`` says how far from that
 limit a step runs. ``--unroll`` adds the ``epoch`` configuration with other scan unroll
-factors of the rollout (how the default of 1 was chosen).
+factors of the rollout (how the default of 1 was chosen). ``scan_floor_ms`` times a scan
+of the rollout's length whose body is one multiply-add, forward and backward: what the
+loop itself costs here, a floor no rollout of that many sequential steps goes below
+(``train_step_over_scan_floor`` says how far above it the step is).
 
 Usage: ``python benchmarks/train_step.py [--system pendulum|drone|all] [--unroll 2,4]``;
 the last printed line is one JSON object.
@@ -89,6 +92,24 @@ def matmul_gflops(n: int = 512, repeats: int = 20) -> float:
     return 2 * n**3 / (med * 1e-3) / 1e9
 
 
+def scan_floor_ms(steps: int, shape: tuple[int, ...], repeats: int = 20) -> float:
+    """Forward and backward of a ``lax.scan`` of ``steps`` iterations whose body is one
+    multiply-add on an array of ``shape``: the loop's own cost on this machine, a floor
+    under any rollout of that many steps however little arithmetic each step does."""
+    x0 = jnp.ones(shape, jnp.float32)
+    xs = jnp.full((steps, *shape), 0.999, jnp.float32)
+
+    def loss(x0, xs):
+        def body(x, a):
+            y = a * x + 0.001
+            return y, y
+        _, ys = jax.lax.scan(body, x0, xs)
+        return jnp.sum(ys)
+
+    grad = jax.jit(jax.grad(loss, argnums=(0, 1)))
+    return median_ms(lambda: jax.block_until_ready(grad(x0, xs)), repeats, warmup=3)[0]
+
+
 def time_predictor(system: str, name: str, steps_per_call: int, unrolls=(), repeats: int = 5
                    ) -> dict:
     """``{config: ms per step}`` and the step's FLOP count for one predictor."""
@@ -160,6 +181,12 @@ def run(systems=("pendulum", "drone"), steps_per_call: int = 20, unrolls=()) -> 
             for label, value in t.items():
                 if label.startswith("epoch_unroll"):
                     results[f"{prefix}_ms_{label[len('epoch_'):]}"] = value
+    if "pendulum" in systems:  # the rollout's 249 RK4 steps of a [128, 2] batch
+        from hypermpc.systems.pendulum.system import PAPER as preset
+
+        floor = scan_floor_ms(preset.horizon - 1, (BATCH, PENDULUM.nx))
+        results["scan_floor_ms"] = floor
+        results["train_step_over_scan_floor"] = results["train_step_ms"] / floor
     if "drone" in systems:
         results["drone_train_step_hyperpm_res_over_res"] = (
             results["drone_train_step_hyperpm_res_ms"] / results["drone_train_step_res_ms"])
