@@ -99,7 +99,7 @@ SWINGUP = ClosedLoop(
                     "step that needs more takes the QP's iterate and counts as failed).",
                     "qp_budget", int, 1),
              Option("--qp-cond-n", "Partially condense the QP to this many stages (0: no "
-                    "condensing; default ⌈nodes/8⌉, as acados).", type=int, minimum=0,
+                    "condensing; default ⌈nodes/8⌉).", type=int, minimum=0,
                     apply=lambda settings, n: replace(settings, qp_cond_n=n or None))),
     paper={n: {"cost": c, "success": s, "failures": f} for n, (c, s, f) in _PAPER_MPC.items()},
     checks=(Check("hyperpm", ">=", 0.9, metric="success_rate", paper=1.0),
