@@ -15,7 +15,9 @@ limit a step runs. ``--unroll`` adds the ``epoch`` configuration with other scan
 factors of the rollout (how the default of 1 was chosen). ``scan_floor_ms`` times a scan
 of the rollout's length whose body is one multiply-add, forward and backward: what the
 loop itself costs here, a floor no rollout of that many sequential steps goes below
-(``train_step_over_scan_floor`` says how far above it the step is).
+(``train_step_over_scan_floor`` says how far above it the step is); ``sin_ns_per_element``
+what one float32 ``sin`` costs inside such a scan (XLA's CPU ``sin`` is the rollout's most
+expensive operation: four per RK4 step and window forward, four ``cos`` backward).
 
 Usage: ``python benchmarks/train_step.py [--system pendulum|drone|all] [--unroll 2,4]``;
 the last printed line is one JSON object.
@@ -90,6 +92,24 @@ def matmul_gflops(n: int = 512, repeats: int = 20) -> float:
     f = jax.jit(lambda x: x @ x)
     med, _ = median_ms(lambda: f(a).block_until_ready(), repeats)
     return 2 * n**3 / (med * 1e-3) / 1e9
+
+
+def sin_ns_per_element(steps: int = 249, batch: int = BATCH, repeats: int = 30) -> float:
+    """What one ``sin`` of a float32 costs inside a scan on this machine, ns: a scan of
+    ``steps`` iterations on ``[batch]`` with and without a ``sin`` in its body, forward only.
+    The pendulum's RK4 step evaluates four (and its backward pass four ``cos``) per window."""
+    x0 = jnp.full((batch,), 0.3, jnp.float32)
+    xs = jnp.full((steps, batch), 0.999, jnp.float32)
+
+    def run(body):
+        def loss(x0, xs):
+            return jnp.sum(jax.lax.scan(lambda x, a: (body(x, a), None), x0, xs)[0])
+        fn = jax.jit(loss)
+        return median_ms(lambda: jax.block_until_ready(fn(x0, xs)), repeats, warmup=3)[0]
+
+    with_sin = run(lambda x, a: jnp.sin(x) * a + 0.3)
+    without = run(lambda x, a: x * a + 0.3)
+    return (with_sin - without) * 1e6 / (steps * batch)
 
 
 def scan_floor_ms(steps: int, shape: tuple[int, ...], repeats: int = 20) -> float:
@@ -187,6 +207,7 @@ def run(systems=("pendulum", "drone"), steps_per_call: int = 20, unrolls=()) -> 
         floor = scan_floor_ms(preset.horizon - 1, (BATCH, PENDULUM.nx))
         results["scan_floor_ms"] = floor
         results["train_step_over_scan_floor"] = results["train_step_ms"] / floor
+        results["sin_ns_per_element"] = sin_ns_per_element(preset.horizon - 1)
     if "drone" in systems:
         results["drone_train_step_hyperpm_res_over_res"] = (
             results["drone_train_step_hyperpm_res_ms"] / results["drone_train_step_res_ms"])
