@@ -32,10 +32,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCUMENTS = ("README.md", "docs/pendulum.md", "docs/drone.md", "docs/f1tenth.md",
-             "benchmarks/README.md")
+             "docs/racing.md", "benchmarks/README.md")
 BLOCK = re.compile(r"(<!-- render: (?P<name>[\w.-]+) -->\n)(?P<body>.*?)(<!-- /render -->)",
                    re.S)
-SYSTEMS = ("pendulum", "drone", "f1tenth")
+SYSTEMS = ("pendulum", "drone", "f1tenth", "racing")
 
 
 class RenderError(RuntimeError):
@@ -387,8 +387,8 @@ def _benchmarks(root: Path) -> str:
 
 def tables(root: Path) -> dict[str, Callable[[], str]]:
     """Block name -> function giving its markdown."""
-    out = {f"{s}.prediction": (lambda s=s: _prediction(s, root)) for s in ("pendulum",
-                                                                           "f1tenth")}
+    out = {f"{s}.prediction": (lambda s=s: _prediction(s, root))
+           for s in ("pendulum", "f1tenth", "racing")}
     out["drone.prediction"] = lambda: _drone_prediction(root)
     out["pendulum.swingup"] = lambda: _swingup(root)
     out["drone.tracking"] = lambda: _tracking(root)
