@@ -5,10 +5,13 @@ relaxing tyres, a servo, a drivetrain and a delay that the single-track model do
 data (:mod:`hypermpc.systems.racing.data`) are a randomised driver's laps of three lab
 tracks in the real logs' columns. The predictors are the paper's car networks (appendix
 D.3, :data:`hypermpc.systems.f1tenth.system.CAR_NETWORKS`) on the same single-track model
-and windows as the real logs. The closed-loop race is not built yet (``docs/racing.md``).
+and windows as the real logs, except HyperPM's penalty n_reg (0, chosen on the validation
+split over training seeds). The closed-loop race is not built yet (``docs/racing.md``).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 from hypermpc.experiment import Check, DataSource, Option, Preset, System, tiny_preset
 from hypermpc.models.car import SINGLE_TRACK
@@ -23,8 +26,12 @@ __all__ = ["RACING_SYSTEM", "PAPER", "QUICK", "TINY"]
 _PAPER_CAR = {"const_s": 0.0240, "const_l": 0.0177, "hd_s": 0.0501, "hd_l": 0.0137,
               "res": 0.0091, "hyperpm": 0.0123, "hyperpm_eac": 0.0147}
 """The paper's car prediction table (on the real car's logs, not this plant's)."""
-_PREDICTORS = CAR_NETWORKS.specs(("const_l", "const_s", "hyperpm", "hd_l", "hyperpm_eac",
-                                  "res", "hd_s"))
+_N_REG = 0.0
+"""HyperPM's L1 penalty on its deviations. The paper's car value 0.2 held l_r and the tyre
+parameters near θ_const on this plant; the sweep over training seeds that chose 0 (on the
+validation split) is in docs/racing.md."""
+_PREDICTORS = replace(CAR_NETWORKS, n_reg=_N_REG).specs(
+    ("const_l", "const_s", "hyperpm", "hd_l", "hyperpm_eac", "res", "hd_s"))
 _WINDOWS = dict(history=F1TENTH_HISTORY, horizon=F1TENTH_HORIZON, stride_train=F1TENTH_STRIDE,
                 stride_val=F1TENTH_STRIDE, stride_test=F1TENTH_STRIDE)
 PAPER = Preset("paper", train=TrainConfig(epochs=2000), predictors=_PREDICTORS,
