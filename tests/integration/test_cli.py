@@ -3,6 +3,7 @@
 import json
 import warnings
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -238,3 +239,26 @@ def test_generate_racing_writes_the_plants_laps_in_the_logs_columns(runner, tmp_
     dataset = load_dataset(out, SINGLE_TRACK)
     assert len(dataset.episodes) == 2 and all(135 <= len(ep) <= 200 for ep in dataset.episodes)
     assert {"fz_fl", "transfer_long", "s", "n"} <= set(dataset.episodes[0].extras)
+
+
+def test_generate_racing_drives_a_users_track_and_names_a_bad_one(runner, tmp_path):
+    pytest.importorskip("slipx")
+    from conftest import write_circle_track
+
+    from hypermpc.data import load_dataset
+    from hypermpc.models.car import SINGLE_TRACK
+
+    ring = write_circle_track(tmp_path / "ring.csv", radius=3.0, width=0.5)
+    out = tmp_path / "racing"
+    result = runner.invoke(main, ["generate", "racing", "--out", str(out), "--episodes", "1",
+                                  "--episode-seconds", "2", "--track", str(ring)])
+    assert result.exit_code == 0, result.output
+    episode = load_dataset(out, SINGLE_TRACK)[0]
+    radius = np.hypot(episode.extras["x"], episode.extras["y"])
+    assert np.all(np.abs(radius - 3.0) < 0.5 + 0.3)  # on the ring, within its widths
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    result = runner.invoke(main, ["generate", "racing", "--out", str(tmp_path / "b"),
+                                  "--episodes", "1", "--track", str(bad)])
+    assert result.exit_code == 2 and str(bad) in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "b").exists()

@@ -50,7 +50,10 @@ RACING_SYSTEM = System(
     model=SINGLE_TRACK, state_weights=(1.0, 1.0, 1.0),
     presets={"quick": QUICK, "paper": PAPER, "tiny": TINY},
     data=DataSource(generate=generate_racing_data, options=(
-        Option("--episode-seconds", "Episode length, s.", "episode_s", float, 1.0),)),
+        Option("--episode-seconds", "Episode length, s.", "episode_s", float, 1.0),
+        Option("--track", "A TUM-format track file (x_m, y_m, w_tr_right_m, w_tr_left_m) to "
+               "drive on instead of the three lab tracks.", type=str,
+               apply=lambda options, path: {**options, "tracks": (path,)}))),
     paper={n: {"error": e} for n, e in _PAPER_CAR.items()},
     paper_title="\"Long-horizon prediction error for F1TENTH car\" (the real car's logs)",
     description="slipx's double-track car set up as the lab car, driven by a randomised "
