@@ -25,8 +25,8 @@ def logged(tmp_path_factory):
     root = tmp_path_factory.mktemp("closed_loop_data")
     data = generate_toy_data(root / "data", 12, seed=0)
     runner = CliRunner()
-    run = root / "hyperpm"
-    result = runner.invoke(main, ["train", TOY, "--model", "hyperpm", "--data", str(data),
+    run = root / "const_l"
+    result = runner.invoke(main, ["train", TOY, "--model", "const_l", "--data", str(data),
                                   "--out", str(run), "--preset", "tiny"])
     assert result.exit_code == 0, result.output
     out = root / "control"
