@@ -44,35 +44,32 @@ def rng():
     return np.random.default_rng(1234)
 
 
-def require_f1tenth_log():
-    """The real F1TENTH log from ../shared/data: a skip on a machine without it, a failure
-    under CI (``CI=true``), which always has shared/ beside the checkout."""
+def _shared(path, what: str):
+    """``path`` from ../shared/data, or a skip naming ``what`` on a machine without it and a
+    failure under CI (``CI=true``), which always has shared/ beside the checkout."""
     import os
 
-    from hypermpc.systems.f1tenth import find_default_csv
-
-    path = find_default_csv()
     if path is None:
-        message = "the F1TENTH log ../shared/data/f1tenth/lab_rss1_test.csv is not present"
+        message = f"{what} is not present"
         if os.environ.get("CI") == "true":
             pytest.fail(message + " (CI=true: shared/ must be beside the checkout)")
         pytest.skip(message)
     return path
 
 
-def lab_track(name):
-    """A lab track's file from ../shared/data/tracks/lab: a skip without it, a failure under CI."""
-    import os
+def require_f1tenth_log():
+    """The real F1TENTH log from ../shared/data (see :func:`_shared`)."""
+    from hypermpc.systems.f1tenth import find_default_csv
 
+    return _shared(find_default_csv(),
+                   "the F1TENTH log ../shared/data/f1tenth/lab_rss1_test.csv")
+
+
+def lab_track(name):
+    """A lab track's file from ../shared/data/tracks/lab (see :func:`_shared`)."""
     from hypermpc.systems.racing.track import lab_track_dir
 
-    folder = lab_track_dir()
-    if folder is None:
-        message = "../shared/data/tracks/lab is not present"
-        if os.environ.get("CI") == "true":
-            pytest.fail(message + " (CI=true: shared/ must be beside the checkout)")
-        pytest.skip(message)
-    return folder / f"{name}.csv"
+    return _shared(lab_track_dir(), "../shared/data/tracks/lab") / f"{name}.csv"
 
 
 def write_circle_track(path, radius=2.0, points=240, width=0.3,

@@ -305,8 +305,9 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
         hidden.append(plant.hidden())
         if keep_data:
             predictor_states.append(task.predictor_state(obs))
-            planned.append(controller.planned())
         plan, info = controller.step(x, task.reference(t))
+        if keep_data:
+            planned.append(info.planned)
         control = task.applied_control(plan)
         applied[t] = control
         thetas.append(info.theta[0])

@@ -85,6 +85,7 @@ class StepInfo:
         theta_out_of_range: a stage's θ left a parameter's declared range (a negative
             ``positive=True`` parameter, which an unbounded predictor such as HyperDynamics
             can give; the solver used it as given).
+        planned: ``[H, nu]`` the planned controls the parameter source was given.
     """
 
     theta: np.ndarray
@@ -92,6 +93,7 @@ class StepInfo:
     solve_s: float
     inference_s: float
     theta_out_of_range: bool = False
+    planned: np.ndarray | None = None
 
 
 class HyperMPC:
@@ -154,11 +156,12 @@ class HyperMPC:
         if self.buffer is None:
             raise RuntimeError("call reset(state) before the first step")
         start = time.perf_counter()
-        theta = self.parameters(self.buffer.states, self.buffer.controls, self.planned())
+        planned = self.planned()
+        theta = self.parameters(self.buffer.states, self.buffer.controls, planned)
         inference = time.perf_counter() - start
         plan, status = self.solver.solve(x0, theta, x_ref, check_range=False)
         outside = bool(np.any(np.asarray(theta)[..., self.solver.ocp.model.positive_mask] < 0))
-        return plan, StepInfo(theta, status, status.solve_time_s, inference, outside)
+        return plan, StepInfo(theta, status, status.solve_time_s, inference, outside, planned)
 
     def observe(self, state, control) -> None:
         """Record that ``control`` was applied from ``state`` (after each step).
