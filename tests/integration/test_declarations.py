@@ -76,7 +76,12 @@ def test_every_task_builds_its_ocp_for_every_controller(name):
                         _residual_spec(config, _normaliser(task.model), jax.random.PRNGKey(0)))
             for model in models.values():
                 ocp = task.ocp(model)
-                assert ocp.n_nodes >= 1 and ocp.n_params == model.n_params, model.name
+                # the predictor's θ, with what the task appends (e.g. a track's curvature)
+                theta = np.tile(model.nominal, (ocp.n_nodes, 1))
+                stage = task.ocp_parameters(theta, np.zeros(ocp.nx), None)
+                assert ocp.n_nodes >= 1 and stage.shape == (ocp.n_nodes, ocp.n_params), \
+                    model.name
+                np.testing.assert_array_equal(stage[:, :model.n_params], theta)
             options = task.solver_options()
             assert isinstance(options, RTIOptions | SQPOptions | IpoptOptions), options
             for controller in task_decl.controllers:  # names the experiment can run

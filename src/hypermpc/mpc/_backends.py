@@ -71,6 +71,7 @@ class GaussNewtonSQP:
         self.max_iter, self.tol = options.max_iter, getattr(options, "tol", 0.0)
         self.accept_tol = options.qp_accept_tol
         self.budget = options.qp_budget
+        self.step_length = float(options.step_length)
         self.n_w = ocp.transcription.w.shape[0]
         self.qp: QPSolver = build_qp(ocp, options)
 
@@ -117,7 +118,7 @@ class GaussNewtonSQP:
                         return out(w, Status.NON_FINITE, it, "NaN or inf in the QP step",
                                    residual)
                     # the step the QP reached within its budget: the best this call has
-                    return out(w + step, Status.OVER_BUDGET, it,
+                    return out(w + self.step_length * step, Status.OVER_BUDGET, it,
                                f"QP stopped at its budget of {self.budget} iterations (KKT "
                                f"residual {residual:.1e}); its iterate was taken", residual)
                 if not residual <= self.accept_tol:
@@ -126,7 +127,7 @@ class GaussNewtonSQP:
                 tally["inexact_qp"] += 1
             if not np.isfinite(step).all():
                 return out(w, Status.NON_FINITE, it, "NaN or inf in the QP step", residual)
-            w = w + step
+            w = w + self.step_length * step
             z[:self.n_w] = w
             if self.must_converge and np.max(np.abs(step), initial=0.0) <= self.tol:
                 return out(w, Status.SUCCESS, it, f"converged: step <= {self.tol:g}", residual)

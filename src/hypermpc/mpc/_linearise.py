@@ -53,6 +53,12 @@ def _stage_functions(ocp: OCP, regularisation: float) -> tuple[ca.Function, ca.F
     if ns:
         cost = cost + soft_on * (ocp.soft_l1 * ca.sum1(s) + ocp.soft_l2 * ca.sumsqr(s))
     hessian, gradient = ca.hessian(cost, xv)
+    e, _ = ocp.residual_terms(x, u, r)
+    if e.shape[0]:  # least squares: the Gauss–Newton Hessian 2 JᵀJ
+        jac_e = ca.jacobian(e, xv)
+        scale = 2 * h if ocp.cost_per_second else 2
+        hessian = hessian + scale * ca.mtimes(jac_e.T, jac_e)
+        gradient = gradient + scale * ca.mtimes(jac_e.T, e)
     if regularisation > 0:
         hessian = hessian + regularisation * ca.SX.eye(nx + nv)
     if ocp.uniform:
@@ -161,7 +167,11 @@ def build_stage_blocks(ocp: OCP, regularisation: float = 0.0) -> ca.Function:
 def _monolithic(ocp: OCP, regularisation: float) -> tuple[Linearisation, ca.Sparsity,
                                                           ca.Sparsity]:
     tr = ocp.transcription
-    hessian, gradient = ca.hessian(tr.objective, tr.w)
+    hessian, gradient = ca.hessian(tr.objective_rest, tr.w)
+    if tr.residuals.shape[0]:  # least squares: the Gauss–Newton Hessian 2 JᵀJ
+        jac_e = ca.jacobian(tr.residuals, tr.w)
+        hessian = hessian + 2 * ca.mtimes(jac_e.T, jac_e)
+        gradient = gradient + 2 * ca.mtimes(jac_e.T, tr.residuals)
     if regularisation > 0:
         hessian = hessian + regularisation * ca.SX.eye(tr.w.shape[0])
     jac = ca.jacobian(tr.constraints, tr.w)

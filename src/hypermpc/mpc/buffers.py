@@ -86,7 +86,7 @@ class HistoryBuffer:
 
 
 def planned_controls(plan: np.ndarray, plan_dt, n_samples: int, sample_dt: float,
-                     shift: int = 1) -> np.ndarray:
+                     shift: int = 1, delay: float = 0.0) -> np.ndarray:
     """HyperPM's planned controls from the previous MPC plan.
 
     Args:
@@ -98,10 +98,13 @@ def planned_controls(plan: np.ndarray, plan_dt, n_samples: int, sample_dt: float
         n_samples: ``H``, the number of planned-control samples HyperPM was trained with.
         sample_dt: the training sample time, s.
         shift: steps the plan is advanced (Algorithm 1: 1, the first control was applied).
+        delay: how long after its measurement each plan starts, s (an MPC that compensates
+            an actuation delay plans from the state predicted that far ahead): the current
+            horizon starts ``delay`` before the previous plan's node ``shift``.
 
     Returns:
         ``[H, nu]`` values at ``t_j = j·sample_dt`` of the current horizon, i.e. at
-        ``shift·plan_dt + t_j`` of the previous plan (on a non-uniform grid: the end of its
+        ``shift·plan_dt − delay + t_j`` of the previous plan (on a non-uniform grid: the end of its
         first ``shift`` intervals ``+ t_j``), linearly interpolated and held at the plan's
         last value beyond its end.
     """
@@ -117,6 +120,6 @@ def planned_controls(plan: np.ndarray, plan_dt, n_samples: int, sample_dt: float
     else:
         source = np.concatenate([[0.0], np.cumsum(steps)[:-1]])
         start = float(np.sum(steps[:shift]))
-    target = start + np.arange(n_samples) * sample_dt
+    target = start - delay + np.arange(n_samples) * sample_dt
     return np.stack([np.interp(target, source, plan[:, c]) for c in range(plan.shape[1])],
                     axis=-1)

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import abc
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hypermpc.models import DynamicsModel
 from hypermpc.mpc.controller import HyperMPC, ParameterSource, PredictorParameters
+from hypermpc.mpc.episodes import EpisodeResult, Score, episode_record, summarise
 from hypermpc.mpc.ocp import OCP
 from hypermpc.mpc.options import SolverOptions
 from hypermpc.mpc.solver import Plan, build_solver
@@ -46,14 +47,11 @@ class Plant(abc.ABC):
         """What the plant's model cannot see but an oracle may read (e.g. gear contact)."""
         return {}
 
-
-@dataclass(frozen=True)
-class Score:
-    """How one episode went: ``cost`` (lower is better), ``success``, more ``metrics``."""
-
-    cost: float
-    success: bool
-    metrics: dict[str, float] = field(default_factory=dict)
+    def samples(self) -> list[np.ndarray]:
+        """The observations at the predictor's sample times inside the last period, after
+        its start and before its end (a control period of several training samples: the
+        history is fed at the rate the predictor was trained at); default none."""
+        return []
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -175,6 +173,32 @@ class Task(abc.ABC):
         """The predictor model's state, as its history records it."""
         return np.asarray(observation, dtype=float)
 
+    def predictor_control(self, observation: np.ndarray, applied: np.ndarray) -> np.ndarray:
+        """The predictor model's control at an observation, as its history records it
+        (default: the control applied; a model whose controls are measured actuator
+        states, such as the car's wheel speed and steering angle, reads them here)."""
+        return np.asarray(applied, dtype=float)
+
+    @property
+    def delay(self) -> float:
+        """How long after the measurement the OCP's node 0 lies, s: a task that compensates
+        an actuation delay predicts the state that far ahead in :meth:`mpc_state`
+        (default 0)."""
+        return 0.0
+
+    def initial_guess(self, x0: np.ndarray) -> Plan | None:
+        """The solver's guess at an episode's first step (default None: the solver's cold
+        start, every node at ``x0``)."""
+        return None
+
+    def ocp_parameters(self, theta: np.ndarray, x0: np.ndarray, plan: Plan | None
+                       ) -> np.ndarray:
+        """The OCP's stage parameters from the predictor's ``θ [N, P]``, the initial state
+        and the previous plan (None on an episode's first step); default ``θ`` (an OCP
+        whose model has parameters the predictor does not give, e.g. a track's curvature,
+        appends them here)."""
+        return theta
+
     def plan_controls(self, plan: Plan) -> np.ndarray:
         """``[N, nu]`` the predictor-model controls the plan applies from each node."""
         return plan.u
@@ -215,71 +239,6 @@ class HeldOracle:
         return np.tile(theta, (self.n_nodes, 1))
 
 
-@dataclass(kw_only=True)
-class EpisodeResult:
-    """One closed-loop episode.
-
-    Attributes:
-        x0: the initial condition.
-        states: ``[T + 1, nx]`` MPC states (row ``t`` before step ``t``).
-        applied: ``[T, nu]`` controls applied over each period.
-        hidden: the plant's hidden signals, each ``[T + 1]`` (row ``t`` before step ``t``).
-        theta: ``[T, P]`` θ of the first MPC interval at each step.
-        score: the task's judgement.
-        failed_steps: steps whose solve failed (the shifted previous plan was applied, or
-            over the QP budget the QP's iterate).
-        solve_ms, inference_ms: ``[T]`` per-step times.
-        statuses: failure messages and how often each occurred.
-        inexact_steps: steps that took an unconverged but KKT-checked QP step.
-        retried_steps: steps whose QP was solved a second time with the retry settings.
-        over_budget_steps: steps whose QP stopped at the solver's ``qp_budget``.
-        theta_out_of_range_steps: steps whose θ left a parameter's declared range
-            (:attr:`~hypermpc.mpc.controller.StepInfo.theta_out_of_range`).
-        period_ms: the control period, ms (a step over it — inference and solve — would
-            miss its deadline on a real system).
-        plans: with ``keep_plans``, every step's :class:`~hypermpc.mpc.solver.Plan` (the
-            prediction the applied control came from); otherwise None.
-        stage_theta: with ``keep_plans``, ``[T, N, P]`` the stage-wise θ of every step.
-        predictor_states: with ``keep_data``, ``[T + 1, nx]`` the predictor model's states
-            as its history recorded them (:meth:`Task.predictor_state`); otherwise None.
-        planned: with ``keep_data``, ``[T, H, nu]`` the planned controls the predictor was
-            given at every step (on its sample grid); otherwise None.
-    """
-
-    x0: np.ndarray
-    states: np.ndarray
-    applied: np.ndarray
-    hidden: dict[str, np.ndarray]
-    theta: np.ndarray
-    score: Score
-    failed_steps: int
-    solve_ms: np.ndarray
-    inference_ms: np.ndarray
-    statuses: dict = field(default_factory=dict)
-    inexact_steps: int = 0
-    retried_steps: int = 0
-    over_budget_steps: int = 0
-    theta_out_of_range_steps: int = 0
-    period_ms: float = float("nan")
-    plans: list | None = None
-    stage_theta: np.ndarray | None = None
-    predictor_states: np.ndarray | None = None
-    planned: np.ndarray | None = None
-
-    @property
-    def over_period_steps(self) -> int:
-        """Steps whose inference and solve together took longer than the control period."""
-        return int(np.sum(self.solve_ms + self.inference_ms > self.period_ms))
-
-    @property
-    def cost(self) -> float:
-        return self.score.cost
-
-    @property
-    def success(self) -> bool:
-        return self.score.success
-
-
 def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
                 keep_plans: bool = False, keep_data: bool = False) -> EpisodeResult:
     """One episode from ``initial``: observe, predict θ, solve, apply, every period.
@@ -292,7 +251,7 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
     initial = np.asarray(initial, dtype=float)
     obs = plant.reset(task.begin_episode(initial))
     last = task.initial_control()
-    controller.reset(task.predictor_state(obs), last)
+    controller.reset(task.predictor_state(obs), task.predictor_control(obs, last))
     T = task.n_steps
     states, hidden, thetas, plans, stage_theta = [], [], [], [], []
     predictor_states, planned = [], []
@@ -322,8 +281,11 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
         if not info.status.success:
             failed += 1
             statuses[info.status.message] = statuses.get(info.status.message, 0) + 1
-        controller.observe(task.predictor_state(obs), control)
+        controller.observe(task.predictor_state(obs), task.predictor_control(obs, control))
         obs = plant.step(control)
+        for sample in plant.samples():
+            controller.observe(task.predictor_state(sample),
+                               task.predictor_control(sample, control))
         last = control
     states.append(task.mpc_state(obs, last))
     hidden.append(plant.hidden())
@@ -364,10 +326,12 @@ def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str |
     else:
         parameters = PredictorParameters(predictor, n_nodes=ocp.n_nodes, dt=ocp.intervals,
                                          sample_time=config.sample_time,
-                                         horizon=config.horizon)
+                                         horizon=config.horizon, delay=task.delay)
     controller = HyperMPC(solver, parameters, history_length=config.history,
                           planned_length=config.horizon, sample_time=config.sample_time,
-                          nu=task.model.nu, plan_controls=task.plan_controls)
+                          nu=task.model.nu, plan_controls=task.plan_controls,
+                          delay=task.delay, stage_data=task.ocp_parameters,
+                          initial_guess=task.initial_guess)
     # compile the predictor once before the first control step (not inside the loop's timing)
     model = task.model
     parameters(np.zeros((config.history, model.nx)), np.zeros((config.history, model.nu)),
@@ -405,38 +369,3 @@ def run_controller(task: Task, run_dir: str | Path, *, oracle: str | None = None
             "theta_const": np.asarray(controller.parameters.theta_const)}
 
 
-def episode_record(episode: EpisodeResult) -> dict:
-    """One episode's outcome as written to results.json / control.json."""
-    return {"x0": episode.x0.tolist(), "cost": episode.cost, "success": bool(episode.success),
-            **episode.score.metrics, "final_state": episode.states[-1].tolist(),
-            "failed_steps": episode.failed_steps}
-
-
-def summarise(episodes: list[EpisodeResult]) -> dict:
-    """The ``mpc`` entry of results.json (schema in the README) for one controller."""
-    costs = np.array([e.cost for e in episodes])
-    solve = np.concatenate([e.solve_ms for e in episodes])
-    inference = np.concatenate([e.inference_ms for e in episodes])
-    steps = max(sum(len(e.solve_ms) for e in episodes), 1)
-    success = np.array([e.success for e in episodes])
-    summary = {
-        "cost_mean": float(costs.mean()), "cost_std": float(costs.std()),
-        "cost_mean_success": float(costs[success].mean()) if success.any() else None,
-        "success_rate": float(success.mean()),
-        "solver_failure_rate": float(np.mean([e.failed_steps > 0 for e in episodes])),
-        "failed_step_fraction": float(sum(e.failed_steps for e in episodes) / steps),
-        "inexact_qp_step_fraction": float(sum(e.inexact_steps for e in episodes) / steps),
-        "qp_retry_step_fraction": float(sum(e.retried_steps for e in episodes) / steps),
-        "over_budget_step_fraction": float(sum(e.over_budget_steps for e in episodes) / steps),
-        "over_period_step_fraction": float(sum(e.over_period_steps for e in episodes) / steps),
-        "theta_out_of_range_step_fraction": float(
-            sum(e.theta_out_of_range_steps for e in episodes) / steps),
-        "step_ms_p95": float(np.percentile(solve + inference, 95)),
-        "solve_ms_median": float(np.median(solve)),
-        "solve_ms_p95": float(np.percentile(solve, 95)),
-        "inference_ms_median": float(np.median(inference)),
-        "n_episodes": len(episodes),
-    }
-    for key in episodes[0].score.metrics:
-        summary[f"{key}_median"] = float(np.median([e.score.metrics[key] for e in episodes]))
-    return summary

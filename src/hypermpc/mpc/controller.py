@@ -31,6 +31,10 @@ __all__ = ["HyperMPC", "PredictorParameters", "StepInfo", "ParameterSource"]
 
 ParameterSource = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 """``(history_states [T_o, nx], history_controls [T_o, nu], planned [H, nu]) -> θ [N, P]``."""
+StageData = Callable[[np.ndarray, np.ndarray, "Plan | None"], np.ndarray]
+"""``(θ [N, P], x0 [nx], previous plan or None) -> [N, P']`` the OCP's stage parameters:
+the predictor's θ with what the task knows besides it appended (e.g. the track's
+curvature along the plan)."""
 
 
 class PredictorParameters:
@@ -48,17 +52,19 @@ class PredictorParameters:
             interval lengths (a non-uniform grid, :attr:`OCP.intervals`).
         sample_time: the training sample time, s.
         horizon: ``H``, predicted samples per training window (planned controls length).
+        delay: the MPC's node 0 lies this long after the measurement the history ends
+            with, s (a task that compensates an actuation delay, :attr:`Task.delay`).
     """
 
     def __init__(self, predictor, *, n_nodes: int, dt, sample_time: float,
-                 horizon: int):
+                 horizon: int, delay: float = 0.0):
         from hypermpc.predictors.inference import parameter_trajectory_fn
 
         self.predictor = predictor
         self.horizon = horizon
         steps = step_or_intervals(dt, n_nodes)
-        times = ((np.arange(n_nodes) + 0.5) * steps if isinstance(steps, float)
-                 else np.cumsum(steps) - 0.5 * steps)
+        times = delay + ((np.arange(n_nodes) + 0.5) * steps if isinstance(steps, float)
+                         else np.cumsum(steps) - 0.5 * steps)
         self._fn = parameter_trajectory_fn(predictor, times, (horizon - 1) * sample_time)
         self._dtype = np.asarray(predictor.theta_const).dtype
 
@@ -110,11 +116,19 @@ class HyperMPC:
             the predictor's control units (default ``plan.u``; the pendulum MPC, whose
             control is dτ/dt, returns the torque column ``plan.x[1:, 2]``).
         nu: controls of the predictor's model (history and planned controls).
+        delay: how long after the measurement the OCP's node 0 lies, s (the planned
+            controls are taken from the previous plan accordingly).
+        stage_data: the OCP's stage parameters from the predictor's θ (:data:`StageData`;
+            None: θ itself).
+        initial_guess: ``x0 -> Plan | None``, the solver's guess at an episode's first step
+            (None: its cold start).
     """
 
     def __init__(self, solver: MPCSolver, parameters: ParameterSource, *, history_length: int,
                  planned_length: int, sample_time: float, nu: int,
-                 plan_controls: Callable[[Plan], np.ndarray] | None = None):
+                 plan_controls: Callable[[Plan], np.ndarray] | None = None,
+                 delay: float = 0.0, stage_data: StageData | None = None,
+                 initial_guess: Callable[[np.ndarray], Plan | None] | None = None):
         if not solver.ocp.stage_parameters:
             raise ValueError("HyperMPC needs an OCP with stage_parameters=True")
         self.solver = solver
@@ -124,6 +138,8 @@ class HyperMPC:
         self.sample_time = sample_time
         self.nu = nu
         self.plan_controls = plan_controls or (lambda plan: plan.u)
+        self.delay, self.stage_data = float(delay), stage_data
+        self.initial_guess = initial_guess
         self.buffer: HistoryBuffer | None = None
 
     def reset(self, state, control=None) -> None:
@@ -145,7 +161,8 @@ class HyperMPC:
         if plan is None:
             return np.zeros((self.planned_length, self.nu))
         return planned_controls(self.plan_controls(plan), self.solver.ocp.intervals,
-                                self.planned_length, self.sample_time, shift=1)
+                                self.planned_length, self.sample_time, shift=1,
+                                delay=self.delay)
 
     def step(self, x0, x_ref) -> tuple[Plan, StepInfo]:
         """One control step from the MPC state ``x0`` towards ``x_ref``.
@@ -159,8 +176,14 @@ class HyperMPC:
         planned = self.planned()
         theta = self.parameters(self.buffer.states, self.buffer.controls, planned)
         inference = time.perf_counter() - start
-        plan, status = self.solver.solve(x0, theta, x_ref, check_range=False)
-        outside = bool(np.any(np.asarray(theta)[..., self.solver.ocp.model.positive_mask] < 0))
+        outside = bool(np.any(np.asarray(theta)[..., self.solver.ocp.model.positive_mask[
+            :np.shape(theta)[-1]]] < 0))
+        stage = (theta if self.stage_data is None
+                 else self.stage_data(np.asarray(theta), np.asarray(x0, float),
+                                      self.solver.last_plan))
+        guess = (self.initial_guess(np.asarray(x0, float))
+                 if self.initial_guess is not None and self.solver.last_plan is None else None)
+        plan, status = self.solver.solve(x0, stage, x_ref, warm_start=guess, check_range=False)
         return plan, StepInfo(theta, status, status.solve_time_s, inference, outside, planned)
 
     def observe(self, state, control) -> None:

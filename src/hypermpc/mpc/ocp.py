@@ -20,6 +20,9 @@ difference is the variation of θ within one step, which the B-spline parameter 
 keeps small. To feed a HyperPM trajectory, sample it at the interval starts ``t_k`` (or midpoints).
 
 Objective: ``Σ_{k<N} ℓ(x_k, u_k, x_ref_k) + ℓ_N(x_N, x_ref_N)``, with no ``dt`` scaling;
+a stage may add least-squares terms ``‖e(x_k, u_k, x_ref_k)‖²`` (``stage_residual``), whose
+Gauss–Newton Hessian ``2 JᵀJ`` the real-time solvers take instead of the exact one — for a
+non-convex residual such as a sideslip angle (acados' ``NONLINEAR_LS``);
 ``cost_per_second=True`` weights stage ``k`` by its interval length ``h_k`` (a time
 integral ``∫ℓ dt``, which keeps its meaning on a non-uniform grid). Node 0 is fixed to the
 measured state ``x0``; the state box applies at nodes ``1 … N`` (as in acados, so that a
@@ -118,6 +121,9 @@ class OCP:
         soft_from_node: first node with a soft box (nodes ``1 … soft_from_node − 1`` keep the
             hard box, e.g. 2 keeps the state the first control reaches within bounds).
         cost_per_second: True: stage ``k``'s cost is ``h_k · ℓ`` (a time integral).
+        stage_residual: ``e(x [nx], u [nu], x_ref [nx]) -> [m]`` CasADi column whose squared
+            norm is added to every stage's cost, with the Gauss–Newton Hessian ``2 JᵀJ``
+            (None: none).
     """
 
     model: DynamicsModel
@@ -135,6 +141,7 @@ class OCP:
     soft_l2: float = 1e3
     soft_from_node: int = 1
     cost_per_second: bool = False
+    stage_residual: Callable[[Any, Any, Any], Any] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, DynamicsModel):
@@ -165,6 +172,24 @@ class OCP:
         x, u, r = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("x_ref", nx)
         _check_scalar_cost(self.stage_cost, (x, u, r), "stage_cost")
         _check_scalar_cost(self.terminal_cost, (x, r), "terminal_cost")
+        if self.stage_residual is not None:
+            try:
+                e = ca.SX(self.stage_residual(x, u, r))
+            except Exception as err:
+                raise ValueError(f"OCP.stage_residual must accept CasADi SX columns and return "
+                                 f"a column; calling it failed with {type(err).__name__}: "
+                                 f"{err}") from err
+            if e.shape[1] != 1:
+                raise ValueError(f"OCP.stage_residual must return a column, got shape "
+                                 f"{e.shape}")
+
+    def residual_terms(self, x, u, r):
+        """``(e, cost)``: the stage's least-squares residual column (empty without
+        ``stage_residual``) and its cost ``‖e‖²``."""
+        if self.stage_residual is None:
+            return ca.SX(0, 1), 0
+        e = ca.SX(self.stage_residual(x, u, r))
+        return e, ca.sumsqr(e)
 
     def _check_grid(self) -> None:
         try:
@@ -355,93 +380,9 @@ class OCP:
 
     # --- transcription -------------------------------------------------------------------
     @cached_property
-    def transcription(self) -> _Transcription:
-        """The multiple-shooting NLP in CasADi SX (built once per OCP, shared by solvers)."""
-        return _Transcription.build(self)
+    def transcription(self):
+        """The multiple-shooting NLP in CasADi SX (built once per OCP, shared by solvers;
+        :class:`hypermpc.mpc._transcription.Transcription`)."""
+        from hypermpc.mpc._transcription import Transcription
 
-
-@dataclass(frozen=True, eq=False)
-class _Transcription:
-    """Decision vector ``w = [x_0, v_0, x_1, v_1, …, x_N]`` (the stage-wise order HPIPM needs).
-
-    ``v_k = [u_k, s_k]``: the controls and the slacks of the soft states (no slacks without
-    ``soft_states``).
-
-    Attributes:
-        w: decision variables, SX ``[n_w]``.
-        theta: parameters, SX ``[P · rows]`` (row-major ``[rows, P]`` flattened).
-        x_ref: references, SX ``[(N + 1) · nx]`` (row-major ``[N + 1, nx]`` flattened).
-        gaps: shooting gaps ``F(x_k, u_k, θ_k) − x_{k+1}``, SX ``[N · nx]``.
-        constraints: ``[gap_0, con_0, gap_1, con_1, …]``: the gaps with the soft-bound rows
-            ``x_k + s_k``, ``x_k − s_k`` of each stage after its gap (equal to ``gaps``
-            without soft states).
-        g_lower, g_upper: bounds of ``constraints`` (0 on the gaps).
-        ng: soft-bound rows per stage ``[N + 1]`` (HPIPM's general constraints).
-        objective: scalar SX.
-        w_lower, w_upper: box on ``w`` without the initial-state constraint, ``[n_w]``.
-    """
-
-    w: ca.SX
-    theta: ca.SX
-    x_ref: ca.SX
-    gaps: ca.SX
-    constraints: ca.SX
-    g_lower: np.ndarray
-    g_upper: np.ndarray
-    ng: tuple[int, ...]
-    objective: ca.SX
-    w_lower: np.ndarray
-    w_upper: np.ndarray
-
-    @staticmethod
-    def build(ocp: OCP) -> _Transcription:
-        n, nx, nu, p, ns = ocp.n_nodes, ocp.nx, ocp.nu, ocp.n_params, ocp.n_soft
-        soft = list(ocp.soft_states)
-        xs = [ca.SX.sym(f"x_{k}", nx) for k in range(n + 1)]
-        us = [ca.SX.sym(f"u_{k}", nu) for k in range(n)]
-        ss = [ca.SX.sym(f"s_{k}", ns) for k in range(n)]
-        theta = ca.SX.sym("theta", p, ocp.n_theta_rows)
-        x_ref = ca.SX.sym("x_ref", nx, n + 1)
-        gaps, rows, g_lower, g_upper, ng = [], [], [], [], []
-        objective = 0
-        lower, upper = ocp.x_lower[soft], ocp.x_upper[soft]
-        for k in range(n):
-            th = theta[:, k if ocp.stage_parameters else 0]
-            gap = ocp.stage_step(k, xs[k], us[k], th) - xs[k + 1]
-            gaps.append(gap)
-            rows.append(gap)
-            g_lower.append(np.zeros(nx))
-            g_upper.append(np.zeros(nx))
-            cost = ocp.stage_cost(xs[k], us[k], x_ref[:, k])
-            # × h_k only with cost_per_second (1.0 · cost would change the expression)
-            objective += float(ocp.intervals[k]) * cost if ocp.cost_per_second else cost
-            soft_node = ns > 0 and k >= ocp.soft_from_node
-            if soft_node:
-                x_soft = xs[k][soft]
-                rows.append(ca.vertcat(x_soft + ss[k], x_soft - ss[k]))
-                g_lower.append(np.concatenate([lower, np.full(ns, -np.inf)]))
-                g_upper.append(np.concatenate([np.full(ns, np.inf), upper]))
-                objective += ocp.soft_l1 * ca.sum1(ss[k]) + ocp.soft_l2 * ca.sumsqr(ss[k])
-            ng.append(2 * ns if soft_node else 0)
-        ng.append(0)
-        objective += ocp.terminal_cost(xs[n], x_ref[:, n])
-        w = ca.vertcat(*[v for k in range(n) for v in (xs[k], us[k], ss[k])], xs[n])
-        w_lower, w_upper = [], []
-        for k in range(n):
-            x_lo, x_up = ocp.x_lower.copy(), ocp.x_upper.copy()
-            slack_up = np.zeros(ns)
-            if k == 0:  # fixed to x0 by the solvers; the state box starts at node 1
-                x_lo[:], x_up[:] = -np.inf, np.inf
-            elif ng[k]:
-                x_lo[soft], x_up[soft] = -np.inf, np.inf
-                slack_up[:] = np.inf
-            w_lower.append(np.concatenate([x_lo, ocp.u_lower, np.zeros(ns)]))
-            w_upper.append(np.concatenate([x_up, ocp.u_upper, slack_up]))
-        w_lower.append(ocp.x_lower)
-        w_upper.append(ocp.x_upper)
-        arrays = [np.concatenate(a) for a in (w_lower, w_upper, g_lower, g_upper)]
-        for arr in arrays:
-            arr.setflags(write=False)
-        return _Transcription(w, ca.vec(theta), ca.vec(x_ref), ca.vertcat(*gaps),
-                              ca.vertcat(*rows), arrays[2], arrays[3], tuple(ng),
-                              ca.SX(objective), arrays[0], arrays[1])
+        return Transcription.build(self)

@@ -121,6 +121,10 @@ class GaussNewtonOptions:
         qp_cond_n: the direct interface's partial condensing: ``"auto"`` (default,
             ``⌈N/8⌉`` stages from N = 16 on, :data:`COND_BLOCK`), a number of stages ≥ 1,
             or None (no condensing).
+        step_length: the fraction of each QP step taken, in (0, 1] (acados'
+            ``nlp_solver_step_length`` with a fixed-step globalisation; default 1, the full
+            Gauss–Newton step). Below 1 it damps the iterates of a strongly nonlinear
+            problem, at the price of slower convergence.
     """
 
     method: ClassVar[str] = ""
@@ -134,9 +138,13 @@ class GaussNewtonOptions:
     qp_budget: int | None = None
     qp_interface: QPInterface = QPInterface.AUTO
     qp_cond_n: int | None | Literal["auto"] = "auto"
+    step_length: float = 1.0
 
     def __post_init__(self) -> None:
         name = type(self).__name__
+        if not 0 < self.step_length <= 1:
+            raise ConfigError(f"{name}: step_length must be in (0, 1], got "
+                              f"{self.step_length!r}")
         if not _is_count(self.max_iter) or self.max_iter < 1:
             raise ConfigError(f"{name}: max_iter must be >= 1, got {self.max_iter!r}")
         if not self.hessian_regularisation >= 0:

@@ -218,7 +218,7 @@ def generate_racing_data(out: str | Path, n_episodes: int, seed: int = 0,
     if episode_s is not None:
         driver = dataclasses.replace(driver, episode_s=episode_s)
     min_length = min(min_length, round(driver.episode_s / 0.01))
-    loaded = [load_track(_track_path(t)) for t in tracks]
+    loaded = [load_track(track_path(t)) for t in tracks]
     rng = np.random.default_rng(seed)
     plant = Car(car)
     episodes, redrawn, started = [], 0, time.perf_counter()
@@ -237,7 +237,8 @@ def generate_racing_data(out: str | Path, n_episodes: int, seed: int = 0,
     return save_dataset(out, episodes, racing_schema())
 
 
-def _track_path(track: str | Path) -> Path:
+def track_path(track: str | Path) -> Path:
+    """A track file: a path as given, or a lab track by name (``lab_monza``)."""
     path = Path(track)
     if path.suffix == ".csv" or path.exists():
         return path

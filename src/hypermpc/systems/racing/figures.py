@@ -14,7 +14,7 @@ from hypermpc.systems.racing.plant import (
     static_tyre_load,
 )
 
-__all__ = ["tyre_fit_figure"]
+__all__ = ["tyre_fit_figure", "race_lines_figure"]
 
 
 def tyre_fit_figure(path: Path, config: CarConfig | None = None) -> Path:
@@ -49,6 +49,44 @@ def tyre_fit_figure(path: Path, config: CarConfig | None = None) -> Path:
     fig.suptitle("Racing plant tyres (slipx MF-lite) fitted to the identified curves "
                  "(grey line: end of the fitted range)", fontsize=10)
     fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def race_lines_figure(path: Path, track, lines: dict) -> Path:
+    """The driven lines of one race episode per controller on the track, coloured by speed.
+
+    Args:
+        track: the :class:`~hypermpc.systems.racing.track.Track` raced on.
+        lines: controller → ``[T, 8]`` Frenet states of its episode.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    fig, axes = plt.subplots(1, len(lines), figsize=(4.6 * len(lines), 4.4), squeeze=False)
+    left = track.to_cartesian(track.s, track.width_left)
+    right = track.to_cartesian(track.s, -track.width_right)
+    speeds = np.concatenate([states[:, 3] for states in lines.values()])
+    norm = plt.Normalize(float(speeds.min()), float(speeds.max()))
+    for ax, (name, states) in zip(axes[0], lines.items(), strict=True):
+        for bound in (left, right):
+            ax.plot(np.append(bound[0], bound[0][0]), np.append(bound[1], bound[1][0]),
+                    color="0.3", lw=1.0)
+        x, y, _ = track.to_cartesian(states[:, 0], states[:, 1])
+        points = np.stack([x, y], axis=-1)[:, None]
+        segments = LineCollection(np.concatenate([points[:-1], points[1:]], axis=1),
+                                  cmap="viridis", norm=norm, lw=2.0)
+        segments.set_array(states[:-1, 3])
+        ax.add_collection(segments)
+        ax.set(title=name, aspect="equal", xlabel="x [m]", ylabel="y [m]")
+    fig.colorbar(segments, ax=axes[0].tolist(), label="v_x [m/s]", shrink=0.8)
+    fig.suptitle(f"Driven lines on {track.name} (first episode)", fontsize=10)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

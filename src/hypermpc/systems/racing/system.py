@@ -6,19 +6,32 @@ data (:mod:`hypermpc.systems.racing.data`) are a randomised driver's laps of thr
 tracks in the real logs' columns. The predictors are the paper's car networks (appendix
 D.3, :data:`hypermpc.systems.f1tenth.system.CAR_NETWORKS`) on the same single-track model
 and windows as the real logs, except HyperPM's penalty n_reg (0, chosen on the validation
-split over training seeds). The closed-loop race is not built yet (``docs/racing.md``).
+split over training seeds). The race (:mod:`hypermpc.systems.racing.race`): a Frenet-frame
+HyperMPC with N = 80 over 2.64 s at 33 Hz drives the plant for 30 s from spread starts on a
+track of the data and one that is not (``docs/racing.md``).
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 
-from hypermpc.experiment import Check, DataSource, Option, Preset, System, tiny_preset
+from hypermpc.experiment import (
+    Check,
+    ClosedLoop,
+    ClosedLoopFigure,
+    DataSource,
+    Option,
+    Oracle,
+    Preset,
+    System,
+    tiny_preset,
+)
 from hypermpc.models.car import SINGLE_TRACK
 from hypermpc.systems.f1tenth.data import F1TENTH_HISTORY, F1TENTH_HORIZON, F1TENTH_STRIDE
 from hypermpc.systems.f1tenth.system import CAR_NETWORKS
 from hypermpc.systems.racing import report
 from hypermpc.systems.racing.data import generate_racing_data
+from hypermpc.systems.racing.race import Race, RaceConfig
 from hypermpc.training import TrainConfig
 
 __all__ = ["RACING_SYSTEM", "PAPER", "QUICK", "TINY"]
@@ -45,8 +58,32 @@ TINY = tiny_preset(QUICK, history=10, horizon=20, stride_train=20, stride_val=40
                    stride_test=40, n_episodes=6)
 """For tests: a few short episodes, a short horizon, a handful of steps."""
 
+_L_R = (SINGLE_TRACK.parameter_index("l_r"),)
+RACE = ClosedLoop(
+    name="race", title="The race: 30 s runs from spread starts on two tracks",
+    task=Race,
+    settings={"quick": RaceConfig(n_episodes=10), "paper": RaceConfig(n_episodes=10),
+              "tiny": RaceConfig(n_nodes=20, horizon_s=0.66, episode_s=0.6, n_episodes=2)},
+    controllers=("const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm", "hyperpm_eac",
+                 "oracle"),
+    oracles=(Oracle("oracle", "const_l"),),
+    options=(Option("--nodes", "MPC shooting intervals.", "n_nodes", int, 2),
+             Option("--seconds", "Episode length, s.", "episode_s", float, 0.1),
+             Option("--track", "A TUM-format track file (or a lab track's name) to race on "
+                    "instead of the two race tracks.", type=str,
+                    apply=lambda settings, path: replace(settings, tracks=(path,))),
+             Option("--method", "MPC solver.", "method", ("rti", "sqp", "ipopt"))),
+    checks=(Check("hyperpm", "<=", 0.95, "const_l", metric="cost_mean", paper=0.92),
+            Check("hyperpm", "<=", 1.0, "const_l", metric="safety_median"),
+            Check("hyperpm", "<=", 1.0, "const_l", metric="track_exits_median"),
+            Check("hyperpm", "<=", 0.05, metric="solver_failure_rate", paper=0.0)),
+    figure=ClosedLoopFigure(channels=((1, "n [m]"), (3, "v_x [m/s]"), (7, "δ [rad]")),
+                            parameters_of="hyperpm", parameter_rows=_L_R,
+                            needed=report.race_needed,
+                            needed_label="l_r of the plant's front load"))
+
 RACING_SYSTEM = System(
-    name="racing", title="Racing — the simulated lab car (prediction; the race is in progress)",
+    name="racing", title="Racing — the simulated lab car: prediction and the race",
     model=SINGLE_TRACK, state_weights=(1.0, 1.0, 1.0),
     presets={"quick": QUICK, "paper": PAPER, "tiny": TINY},
     data=DataSource(generate=generate_racing_data, options=(
@@ -60,4 +97,5 @@ RACING_SYSTEM = System(
     "pure-pursuit driver around three lab tracks at 100 Hz.",
     checks=(Check("hyperpm", "<=", 0.85, "const_l", paper=0.695),
             Check("hyperpm", "<", 1.0, "hd_l", paper=0.898)),
+    tasks=(RACE,), figures=report.race_figures,
     sections=report.sections(), proposed="hyperpm", docs="docs/racing.md")
