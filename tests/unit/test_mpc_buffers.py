@@ -60,3 +60,14 @@ def test_planned_controls_shift_resample_and_hold():
     assert_close(out[9:, 0], 5.0)
     same_grid = planned_controls(plan, 0.01, 4, 0.01, shift=1)
     assert_close(same_grid[:, 0], [1, 2, 3, 4])  # equal grids: just the shifted plan
+
+
+def test_planned_controls_of_a_delayed_plan_start_that_much_earlier():
+    # each plan starts `delay` after its measurement: the horizon that starts at the new
+    # measurement lies `delay` before the previous plan's node 1
+    plan = np.arange(6.0)[:, None]  # value k at time k·0.03 after the previous plan's node 0
+    out = planned_controls(plan, plan_dt=0.03, n_samples=4, sample_dt=0.01, shift=1,
+                           delay=0.02)
+    assert_close(out[:, 0], (0.01 + 0.01 * np.arange(4)) / 0.03)
+    none = planned_controls(plan, 0.03, 4, 0.01, shift=1)
+    assert_close(out[:, 0], none[:, 0] - 0.02 / 0.03)

@@ -42,8 +42,9 @@ __all__ = ["FRENET_STATES", "RaceWeights", "frenet_model", "actuator_lags", "sta
            "sideslip_residual", "terminal_cost", "safety_terms", "softplus"]
 
 FRENET_STATES = ("s", "n", "mu", "v_x", "v_y", "r", "omega", "delta")
-_DENOMINATOR_EPS = 0.1
-"""Smooth lower bound of ``1 − κ n`` (the frame is singular at a bend's centre)."""
+_DENOMINATOR_EPS = 0.02
+"""Scale of the smooth lower bound ``ε·log(1 + exp(d/ε))`` of ``d = 1 − κ n`` (the frame is
+singular at a bend's centre): equal to ``d`` to 1e-8 for ``d ≥ 0.3``, positive always."""
 
 
 @dataclass(frozen=True)
@@ -75,9 +76,13 @@ class RaceWeights:
 
 
 def softplus(h, softness: float, ops=ca):
-    """``log(1 + exp(−λ h))``, written so that it does not overflow far outside the bound."""
+    """``log(1 + exp(−λ h))``, written so that it does not overflow far outside the bound
+    (``ops``: a module or namespace with ``fmax``/``maximum``, ``fabs``/``abs``, ``log``,
+    ``exp``)."""
     z = -softness * h
-    return ops.fmax(z, 0) + ops.log(1 + ops.exp(-ops.fabs(z)))
+    fmax = getattr(ops, "fmax", None) or ops.maximum
+    fabs = getattr(ops, "fabs", None) or ops.abs
+    return fmax(z, 0) + ops.log(1 + ops.exp(-fabs(z)))
 
 
 def _beta_kinematic(delta):
@@ -147,8 +152,7 @@ def frenet_model(inner: DynamicsModel, t_omega: float, t_delta: float) -> Dynami
         n, mu, v_x, v_y, r = x[1], x[2], x[3], x[4], x[5]
         kappa = theta[p]
         velocity = inner.dynamics(ops, x[3:6], x[6:8], theta[:p])
-        d = 1 - kappa * n
-        d = 0.5 * (d + ops.sqrt(d * d + _DENOMINATOR_EPS ** 2))
+        d = _DENOMINATOR_EPS * softplus(-(1 - kappa * n) / _DENOMINATOR_EPS, 1.0, ops)
         s_dot = (v_x * ops.cos(mu) - v_y * ops.sin(mu)) / d
         return ops.stack([s_dot, v_x * ops.sin(mu) + v_y * ops.cos(mu), r - kappa * s_dot,
                           velocity[0], velocity[1], velocity[2],
