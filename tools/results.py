@@ -174,6 +174,38 @@ def _tracking(root: Path) -> str:
                                "`hyperpm` at about 0.91 of `const_l`'s cost.")
 
 
+_PAPER_RACE_TIMES = {"const_s": (10.76, None), "const_l": (10.53, None), "hd_s": (13.42, 1.56),
+                     "hd_l": (10.65, 1.48), "res": (23.73, None), "hyperpm": (10.61, 1.85)}
+"""The paper's solve and inference times (means) on the real car's computer, ms (its table
+"Comparison of MPC solve time, and parameter inference time")."""
+
+
+def _race(root: Path) -> str:
+    results = load_results(root, "racing")
+    mpc, settings = results["mpc"], results["mpc_settings"]
+    lines = ["| controller | total cost ℓ | safety ℓ_s | progress [m] | lap time [s] | "
+             "track exits | left the track [% episodes] | episodes with a failed solve | "
+             "solve / inference [ms] | paper: solve / inference [ms] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, m in mpc.items():
+        solve, inference = _PAPER_RACE_TIMES.get(name, (None, None))
+        paper = "—" if solve is None else f"{solve} / {inference if inference else '—'}"
+        lines.append(
+            f"| `{name}` | {m['cost_mean']:.1f} ± {m['cost_std']:.1f} | "
+            f"{m['safety_mean']:.1f} | {m['progress_mean']:.1f} | {_f(m['lap_time_mean'], '.2f')}"
+            f" | {m['track_exits_mean']:.1f} | {_pct(1 - m['success_rate'])} | "
+            f"{_pct(m['solver_failure_rate'])} | {m['solve_ms_median']:.2f} / "
+            f"{m['inference_ms_median']:.2f} | {paper} |")
+    n = next(iter(mpc.values()))["n_episodes"]
+    return "\n".join(lines) + (
+        f"\n\n{n} episodes of {settings['episode_s']:g} s per controller, the same starts for "
+        f"every controller, on {', '.join(f'`{t}`' for t in settings['tracks'])} in turn; "
+        f"N = {settings['n_nodes']} over {settings['horizon_s']:g} s. Means over the "
+        "episodes; the lap time is the mean of each episode's fastest 80 % of full laps; "
+        "track exits per episode. Our times are medians on this machine, the paper's means "
+        "on a laptop CPU (another machine and OCP).")
+
+
 def _section(system_name: str, key: str, root: Path) -> str:
     """A system's own report section (its declaration renders it), from the results."""
     system, results = _system(system_name), load_results(root, system_name)
@@ -392,6 +424,7 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
     out["drone.prediction"] = lambda: _drone_prediction(root)
     out["pendulum.swingup"] = lambda: _swingup(root)
     out["drone.tracking"] = lambda: _tracking(root)
+    out["racing.race"] = lambda: _race(root)
     out["quickstart.time"] = lambda: _quickstart_time(root)
     out["drone.seeds"] = lambda: _over_seeds("drone", root)
     out["benchmarks.table"] = lambda: _benchmarks(root)

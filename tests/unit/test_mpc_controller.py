@@ -137,3 +137,24 @@ def test_a_predictors_theta_outside_the_declared_range_is_solved_with_and_flagge
     with pytest.raises(ValueError, match="parameter 'f' of model 'pendulum_mpc' is declared "
                                          "positive, got -0.002 at stage 0"):
         mpc.solver.solve(x, negative, X_REF)
+
+
+def test_the_first_steps_planned_controls_hold_the_last_control_or_follow_the_guess():
+    from hypermpc.mpc.solver import Plan
+
+    mpc, source = _controller(n_nodes=12, planned=6)
+    mpc.reset([0.3, 0.0], [0.4])  # the system was held at 0.4 N m before the episode
+    mpc.step(np.array([0.3, 0.0, 0.4]), X_REF)
+    assert_close(source.calls[-1][2], np.full((6, 1), 0.4))  # held, not zeros
+    guessed = np.linspace(0.0, 1.2, 13)  # the guess ramps the torque state
+
+    def guess(x0):
+        x = np.tile(x0, (13, 1))
+        x[:, 2] = guessed
+        return Plan(x, np.zeros((12, 1)))
+
+    mpc.initial_guess = guess
+    mpc.reset([0.3, 0.0], [0.4])
+    mpc.step(np.array([0.3, 0.0, 0.0]), X_REF)
+    # the guess's torque applied from each node (plan.x[1:, 2]) at the first six samples
+    assert_close(source.calls[-1][2][:, 0], guessed[1:7])

@@ -212,3 +212,25 @@ def test_the_probe_solves_a_known_qp_and_rejects_a_wrong_answer(monkeypatch, tmp
     assert "entry points" in _hpipm.probe(Path(ctypes.util.find_library("m") or "libm.so.6"))
     monkeypatch.setattr(_hpipm, "ABI", _hpipm.ABI + 1)
     assert "layout version" in _hpipm.probe(copy)
+
+
+@pytest.mark.parametrize("cond_n", [None, 6])
+def test_a_qp_that_ends_in_nan_does_not_poison_the_next_ones(cond_n):
+    # In the race, once a QP had ended in NaN every later QP on the same HPIPM memory failed
+    # with NaN too; the interface now gives the next QP fresh memory.
+    ocp = _pendulum_ocp(40, stage_parameters=True, soft_states=(2,), soft_l1=100.0,
+                        soft_l2=100.0, soft_from_node=2)
+    solver = build_solver(ocp, "rti", qp_interface="direct", qp_cond_n=cond_n)
+    theta = np.tile(ocp.model.nominal, (ocp.n_nodes, 1))
+    x0 = np.array([0.3, 0.0, 0.0])
+    clean, status = solver.solve(x0, theta, X_REF_UP)
+    assert status.success
+    qp = solver._backend.qp.qp  # the direct interface's C side
+    w = solver._pack(solver.cold_start(x0))
+    qp.linearise(np.concatenate([w, x0, theta.ravel(), np.tile(X_REF_UP, ocp.n_nodes + 1)]))
+    qp.stage.grad[:, 3] = np.nan  # a QP whose data hold NaN
+    assert qp.step(w, x0, 0).status == 3 and qp.renewals == 1  # HPIPM's NaN status
+    solver.reset()
+    again, status = solver.solve(x0, theta, X_REF_UP)
+    assert status.success
+    np.testing.assert_array_equal(again.u, clean.u)

@@ -118,3 +118,17 @@ def test_initial_conditions_go_round_the_tracks_in_turn():
     assert np.all(initial[:, 2] == config.start_speed)
     assert np.all((initial[:, 1] >= 0) & (initial[:, 1] < [t.length for t in
                                                             task.tracks][0] + 10))
+
+
+def test_the_implied_height_is_the_slope_of_l_r_on_the_acceleration():
+    from hypermpc.models.car import GRAVITY
+    from hypermpc.systems.racing.report import implied_height
+
+    ax = np.random.default_rng(0).normal(0, 3, (50, 20))
+    exact = implied_height(0.17 - 0.07 / GRAVITY * ax, ax)
+    assert exact["height"] == pytest.approx(0.07) and exact["r2"] == pytest.approx(1.0)
+    constant = implied_height(np.full_like(ax, 0.17), ax)
+    assert constant["height"] == pytest.approx(0.0, abs=1e-12)
+    noisy = implied_height(0.17 - 0.07 / GRAVITY * ax + np.random.default_rng(1).normal(
+        0, 0.02, ax.shape), ax)
+    assert noisy["height"] == pytest.approx(0.07, rel=0.1) and 0 < noisy["r2"] < 1

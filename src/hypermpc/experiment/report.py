@@ -124,6 +124,12 @@ def _closed_loop(task: ClosedLoop, key: str, payload: dict) -> list[str]:
                     "failed steps [%]", "solve [ms] median (p95)", "inference [ms]",
                     "over the period [% steps]", "paper cost", "paper success [%]",
                     "paper failure [%]"), cells).markdown()
+    metrics = next(iter(rows.values())).get("metrics", [])
+    if metrics:
+        lines += ["", "The task's own measures, mean over the episodes (median):", ""]
+        lines += Table(("controller", *metrics), [
+            (code(name), *(f"{m[f'{k}_mean']:.4g} ({m[f'{k}_median']:.4g})" for k in metrics))
+            for name, m in rows.items()]).markdown()
     budget = {n: m["over_budget_step_fraction"] for n, m in rows.items()
               if m.get("over_budget_step_fraction")}
     if budget:

@@ -50,8 +50,10 @@ def seeds_payload(system: System, preset: Preset, payloads: dict[int, dict],
                                                 "improvement_pct"))}
     for task in system.tasks:
         key = system.results_key(task.name)
+        metrics = dict.fromkeys(f"{k}_mean" for p in payloads.values()
+                                for m in p.get(key, {}).values() for k in m.get("metrics", []))
         out[key] = section(key, ("cost_mean", "success_rate", "solver_failure_rate",
-                                 "solve_ms_p95"))
+                                 "solve_ms_p95", *metrics))
     for extra in system.sections:  # a table of rows of numbers: each number across seeds
         rows = [p[extra.key] for p in payloads.values() if isinstance(p.get(extra.key), dict)]
         if rows and all(isinstance(r, dict) for t in rows for r in t.values()):

@@ -38,6 +38,7 @@ import numpy as np
 from hypermpc.mpc._compile import cache_folder, compiler, native_library
 from hypermpc.mpc._linearise import build_stage_blocks
 from hypermpc.mpc.ocp import OCP
+from hypermpc.mpc.status import HpipmStatus
 
 __all__ = ["HpipmOcpQP", "library", "probe", "HmProblem", "HmInfo", "StageBlocks", "QPStep",
            "HpipmInterfaceWarning", "MODES", "BOUND_CLIP", "ABI"]
@@ -305,12 +306,18 @@ class HpipmOcpQP:
             soft_l1=float(ocp.soft_l1), soft_l2=float(ocp.soft_l2),
             mode=(_i32 * 2)(*[MODES[m] for m, _ in settings]),
             iter_max=(_i32 * 2)(*[int(i) for _, i in settings]), N2=self.cond_n)
-        handle = lib.hm_create(ctypes.byref(problem))
+        self._problem = problem
+        self._create()
+        self.info = HmInfo()
+        self.renewals = 0
+
+    def _create(self) -> None:
+        """A fresh C-side QP and workspaces (the old ones are freed with their finalizer)."""
+        handle = self.lib.hm_create(ctypes.byref(self._problem))
         if not handle:
             raise MemoryError("HPIPM: out of memory building the QP")
         self._handle = handle
-        self._finalizer = _Finalizer(lib, handle)
-        self.info = HmInfo()
+        self._finalizer = _Finalizer(self.lib, handle)
 
     def linearise(self, z: np.ndarray) -> bool:
         """Evaluate the stage blocks at ``z = [w, x0, θ, x_ref]``; False if not finite."""
@@ -336,6 +343,11 @@ class HpipmOcpQP:
         status = self.lib.hm_solve(self._handle, which, step.ctypes.data, ctypes.byref(info))
         if status == 0:  # converged: its residual is not needed
             return QPStep(step, 0, 0.0, info.iterations)
+        if status == HpipmStatus.NAN_SOL or not np.isfinite(step).all():
+            # a QP that ended in NaN leaves HPIPM's memory unusable: every later QP on it
+            # failed with NaN too (seen in the race), so the next one gets fresh memory
+            self._create()
+            self.renewals += 1
         scale = max(1.0, float(np.max(np.abs(b.grad), initial=0.0)),
                     float(np.max(np.abs(b.grad_n), initial=0.0)))
         residual = max(info.res_stat / scale, info.res_eq, info.res_ineq, info.res_comp)

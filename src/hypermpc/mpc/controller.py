@@ -155,13 +155,17 @@ class HyperMPC:
         self.buffer = HistoryBuffer(self.history_length, state, self.nu, control)
         self.solver.reset()
 
-    def planned(self) -> np.ndarray:
-        """``[H, nu]`` planned controls from the previous plan (zeros on the first step)."""
-        plan = self.solver.last_plan
+    def planned(self, guess: Plan | None = None) -> np.ndarray:
+        """``[H, nu]`` planned controls from the previous plan; on an episode's first step
+        from the first step's guess (``guess``), or without one the last control of the
+        history held (not zeros: a zero wheel speed or thrust is a plan no one made)."""
+        plan, shift = self.solver.last_plan, 1
         if plan is None:
-            return np.zeros((self.planned_length, self.nu))
+            if guess is None:
+                return np.tile(self.buffer.controls[-1], (self.planned_length, 1))
+            plan, shift = guess, 0
         return planned_controls(self.plan_controls(plan), self.solver.ocp.intervals,
-                                self.planned_length, self.sample_time, shift=1,
+                                self.planned_length, self.sample_time, shift=shift,
                                 delay=self.delay)
 
     def step(self, x0, x_ref) -> tuple[Plan, StepInfo]:
@@ -172,8 +176,10 @@ class HyperMPC:
         """
         if self.buffer is None:
             raise RuntimeError("call reset(state) before the first step")
+        guess = (self.initial_guess(np.asarray(x0, float))
+                 if self.initial_guess is not None and self.solver.last_plan is None else None)
         start = time.perf_counter()
-        planned = self.planned()
+        planned = self.planned(guess)
         theta = self.parameters(self.buffer.states, self.buffer.controls, planned)
         inference = time.perf_counter() - start
         outside = bool(np.any(np.asarray(theta)[..., self.solver.ocp.model.positive_mask[
@@ -181,8 +187,6 @@ class HyperMPC:
         stage = (theta if self.stage_data is None
                  else self.stage_data(np.asarray(theta), np.asarray(x0, float),
                                       self.solver.last_plan))
-        guess = (self.initial_guess(np.asarray(x0, float))
-                 if self.initial_guess is not None and self.solver.last_plan is None else None)
         plan, status = self.solver.solve(x0, stage, x_ref, warm_start=guess, check_range=False)
         return plan, StepInfo(theta, status, status.solve_time_s, inference, outside, planned)
 

@@ -116,6 +116,10 @@ def summarise(episodes: list[EpisodeResult]) -> dict:
         "inference_ms_median": float(np.median(inference)),
         "n_episodes": len(episodes),
     }
+    summary["metrics"] = list(episodes[0].score.metrics)
     for key in episodes[0].score.metrics:
-        summary[f"{key}_median"] = float(np.median([e.score.metrics[key] for e in episodes]))
+        values = np.array([e.score.metrics[key] for e in episodes], dtype=float)
+        summary[f"{key}_median"] = float(np.median(values))
+        finite = values[np.isfinite(values)]  # e.g. a lap time of an episode without a lap
+        summary[f"{key}_mean"] = float(finite.mean()) if finite.size else float("nan")
     return summary

@@ -246,4 +246,10 @@ def track_path(track: str | Path) -> Path:
     if folder is None:
         raise ConfigError(f"track {track!r}: the lab tracks (../shared/data/tracks/lab) are "
                           "not beside the project; pass a TUM-format file instead")
-    return folder / f"{track}.csv"
+    path = folder / f"{track}.csv"
+    if not path.exists():
+        names = sorted(p.stem for p in folder.glob("*.csv"))
+        raise ConfigError(f"track {track!r} is neither a file nor a lab track; the lab tracks "
+                          f"are {names}, or pass a TUM-format file (x_m, y_m, w_tr_right_m, "
+                          f"w_tr_left_m)")
+    return path

@@ -43,7 +43,7 @@ from hypermpc.systems.racing.data import track_path
 from hypermpc.systems.racing.plant import Car, CarConfig
 from hypermpc.systems.racing.track import Track, load_track
 
-__all__ = ["RaceConfig", "Race", "RacePlant", "lap_times"]
+__all__ = ["RaceConfig", "Race", "RacePlant", "lap_times", "race_description"]
 
 RACE_TRACKS = ("lab_monza", "track_bounds_accurate_round_pizza")
 """A track the data were driven on and one they were not."""
@@ -93,6 +93,18 @@ class RaceConfig(TaskSettings):
         """The first interval is the control period, the others share the rest."""
         rest = (self.horizon_s - self.dt) / (self.n_nodes - 1)
         return np.concatenate([[self.dt], np.full(self.n_nodes - 1, rest)])
+
+
+def race_description(settings: dict) -> str:
+    """The report's paragraph on the race (``settings``: the task's settings as stored)."""
+    return (f"Each controller drives {settings['n_episodes']} runs of {settings['episode_s']:g} s "
+            f"from the same spread starts on {', '.join(settings['tracks'])} in turn. Total "
+            "cost ℓ = ℓ_p + ℓ_s: the progress ℓ_p = −(metres driven along the centre line) and "
+            "the safety penalty ℓ_s, the sum over control steps of the soft track bounds, the "
+            "control smoothness and the slip terms of the MPC's cost, from the measured "
+            "states. Success: the car's centre never left the track; a track exit is the "
+            "car's body crossing a boundary. `oracle`: `const_l`'s θ with the l_r that puts "
+            "the model's front load on the plant's current one, held over the horizon.")
 
 
 def lap_times(s: np.ndarray, dt: float, length: float) -> np.ndarray:

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hypermpc.experiment import Anticipation, anticipation_section
+from hypermpc.experiment import Anticipation, Section, anticipation_section
+from hypermpc.experiment.tables import Table, code, fmt
 from hypermpc.models.car import GRAVITY, MASS, SINGLE_TRACK, WHEELBASE
 
 __all__ = ["true_l_r", "sections", "race_needed", "race_figures"]
@@ -27,9 +28,65 @@ def true_l_r(windows, sample_time: float) -> np.ndarray:
     return theta
 
 
+TRUE_L_R = "truth"
+"""The row of the plant's own front load, as an l_r."""
+
+
+def implied_height(l_r: np.ndarray, ax: np.ndarray) -> dict:
+    """The centre-of-gravity height an ``l_r`` trajectory implies: the least-squares slope
+    of ``l_r`` on the longitudinal acceleration, ``l_r = l_r0 − (h / g)·a_x`` (a load of
+    ``m a_x h / L`` moves rearwards), so ``h = −g·slope``; with the fit's R²."""
+    l_r, ax = np.asarray(l_r, float).ravel(), np.asarray(ax, float).ravel()
+    keep = np.isfinite(l_r) & np.isfinite(ax)
+    l_r, ax = l_r[keep], ax[keep]
+    centred = ax - ax.mean()
+    slope = float(np.dot(centred, l_r - l_r.mean()) / np.dot(centred, centred))
+    residual = l_r - l_r.mean() - slope * centred
+    total = float(np.sum((l_r - l_r.mean()) ** 2))
+    return {"height": -GRAVITY * slope,
+            "r2": 1 - float(np.sum(residual ** 2)) / total if total > 0 else float("nan")}
+
+
+def _load_transfer(ctx) -> dict | None:
+    """Per predictor, the CG height its l_r over the test horizons implies, beside the
+    plant's truth (its front loads as l_r) and its configured height."""
+    from hypermpc.experiment.anticipation import _theta_at_samples
+    from hypermpc.systems.racing.plant import CarConfig
+
+    index = SINGLE_TRACK.parameter_index("l_r")
+    rows, truth = {}, None
+    for name, result in ctx.evaluations.items():
+        windows = result["windows"]
+        if "ax" not in windows.extras:
+            return None
+        theta = _theta_at_samples(np.asarray(result["theta_half"]), windows.states.shape[1])
+        if theta.shape[-1] != SINGLE_TRACK.n_params:
+            continue
+        rows[name] = implied_height(theta[..., index], windows.extras["ax"])
+        if truth is None:
+            truth = implied_height(true_l_r(windows, 0.0)[..., index], windows.extras["ax"])
+    if not rows:
+        return None
+    return {**rows, TRUE_L_R: truth, "plant_height": {"height": CarConfig().h_cog}}
+
+
+def _render_load_transfer(rows: dict, results: dict) -> list[str]:
+    table = [(code(n) if n != TRUE_L_R else "the plant's front load",
+              fmt(r.get("height"), ".3f"), fmt(r.get("r2"), ".3f"))
+             for n, r in rows.items() if n != "plant_height"]
+    height = rows.get("plant_height", {}).get("height")
+    return Table(("predictor", "implied CG height [m]", "R² of l_r on a_x"), table).markdown() + [
+        "", f"The plant's centre of gravity is {fmt(height, '.3f')} m high. The implied "
+        "height is −g times the slope of l_r on the longitudinal acceleration over every test "
+        "horizon (a load m a_x h / L moves rearwards under acceleration a_x); a constant l_r "
+        "implies none. The plant's row fits its own front loads the same way."]
+
+
 def sections():
     """The racing system's own report sections."""
-    return (anticipation_section(Anticipation(
+    return (Section("load_transfer", "Load transfer: the CG height each predictor's l_r "
+                    "implies", _load_transfer, _render_load_transfer),
+            anticipation_section(Anticipation(
         true_l_r, (("front_load", ("l_r",)),),
         note="Truth: the l_r that puts the single-track model's front load m g l_r / L on "
              "the plant's (the sum of its front wheels' loads); predictors whose l_r is "

@@ -31,7 +31,7 @@ from hypermpc.systems.f1tenth.data import F1TENTH_HISTORY, F1TENTH_HORIZON, F1TE
 from hypermpc.systems.f1tenth.system import CAR_NETWORKS
 from hypermpc.systems.racing import report
 from hypermpc.systems.racing.data import generate_racing_data
-from hypermpc.systems.racing.race import Race, RaceConfig
+from hypermpc.systems.racing.race import Race, RaceConfig, race_description
 from hypermpc.training import TrainConfig
 
 __all__ = ["RACING_SYSTEM", "PAPER", "QUICK", "TINY"]
@@ -66,16 +66,20 @@ RACE = ClosedLoop(
               "tiny": RaceConfig(n_nodes=20, horizon_s=0.66, episode_s=0.6, n_episodes=2)},
     controllers=("const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm", "hyperpm_eac",
                  "oracle"),
-    oracles=(Oracle("oracle", "const_l"),),
+    oracles=(Oracle("oracle", "const_l"),), describe=race_description,
     options=(Option("--nodes", "MPC shooting intervals.", "n_nodes", int, 2),
              Option("--seconds", "Episode length, s.", "episode_s", float, 0.1),
              Option("--track", "A TUM-format track file (or a lab track's name) to race on "
                     "instead of the two race tracks.", type=str,
                     apply=lambda settings, path: replace(settings, tracks=(path,))),
+             Option("--step-length", "Fraction of each Gauss-Newton step taken (1: full "
+                    "steps).", "step_length", float, 1e-3),
              Option("--method", "MPC solver.", "method", ("rti", "sqp", "ipopt"))),
-    checks=(Check("hyperpm", "<=", 0.95, "const_l", metric="cost_mean", paper=0.92),
-            Check("hyperpm", "<=", 1.0, "const_l", metric="safety_median"),
-            Check("hyperpm", "<=", 1.0, "const_l", metric="track_exits_median"),
+    checks=(Check("hyperpm", "<=", 0.95, "const_l", metric="cost_mean"),
+            Check("hyperpm", "<", 1.0, "hd_l", metric="cost_mean"),
+            Check("hyperpm", "<", 1.0, "res", metric="cost_mean"),
+            Check("hyperpm", "<=", 1.0, "const_l", metric="safety_mean"),
+            Check("hyperpm", "<=", 1.0, "const_l", metric="track_exits_mean"),
             Check("hyperpm", "<=", 0.05, metric="solver_failure_rate", paper=0.0)),
     figure=ClosedLoopFigure(channels=((1, "n [m]"), (3, "v_x [m/s]"), (7, "δ [rad]")),
                             parameters_of="hyperpm", parameter_rows=_L_R,
