@@ -34,6 +34,10 @@ def test_the_mpc_drives_round_a_circle_inside_its_bounds_feeding_the_history_at_
     assert episode.failed_steps == 0
     assert episode.success and episode.score.metrics["track_exits"] == 0
     assert episode.score.metrics["progress"] > 3.0  # faster than 1 m/s on average
+    # the plans' predictions 0.84 s ahead, scored against what followed: the identified
+    # model on the plant is off by centimetres, not metres
+    metrics = episode.score.metrics
+    assert 0 < metrics["predicted_n_rmse"] < 0.1 and 0 < metrics["predicted_v_x_rmse"] < 1.0
     assert episode.score.cost == pytest.approx(
         episode.score.metrics["safety"] - episode.score.metrics["progress"])
     # three 10 ms samples a period: after four periods the 10-sample history holds none of

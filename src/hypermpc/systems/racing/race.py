@@ -45,6 +45,12 @@ from hypermpc.systems.racing.track import Track, load_track
 
 __all__ = ["RaceConfig", "Race", "RacePlant", "lap_times", "race_description"]
 
+PREDICTED_PERIODS = 28
+"""Control periods over which the plans' predictions are scored (0.84 s, about the
+predictors' training horizon)."""
+_SCORED = (("n", 1), ("mu", 2), ("v_x", 3), ("v_y", 4), ("r", 5))
+"""The states whose prediction along the run is scored (name, column)."""
+
 RACE_TRACKS = ("lab_monza", "track_bounds_accurate_round_pizza")
 """A track the data were driven on and one they were not."""
 
@@ -174,7 +180,7 @@ class Race(Task):
         self.car = CarConfig()
         self.lags = frenet.actuator_lags(self.car)
         self.track = self.tracks[0]
-        self._x0, self._observed = np.zeros(8), []
+        self._x0, self._observed, self._predicted = np.zeros(8), [], []
         self._predict = self._delay_step()
 
     # --- the OCP ---------------------------------------------------------------------------
@@ -227,7 +233,7 @@ class Race(Task):
         return np.asarray(rows)
 
     def begin_episode(self, initial) -> np.ndarray:
-        self.track, self._observed = self.tracks[int(initial[0])], []
+        self.track, self._observed, self._predicted = self.tracks[int(initial[0])], [], []
         return initial
 
     def initial_control(self) -> np.ndarray:
@@ -296,6 +302,12 @@ class Race(Task):
 
     def applied_control(self, plan) -> np.ndarray:
         c = self.settings
+        # what the plan expects at the next PREDICTED_PERIODS measurements (node 0 lies
+        # the delay after this one), to score the model's prediction along the run
+        times = np.concatenate([[0.0], np.cumsum(c.intervals)])
+        ahead = np.arange(1, PREDICTED_PERIODS + 1) * c.dt - self.delay
+        self._predicted.append(np.stack([np.interp(ahead, times, plan.x[:, i])
+                                         for i in range(plan.x.shape[1])], axis=-1))
         return np.clip(np.asarray(plan.u[0], dtype=float), [0.5, -c.delta_max],
                        [c.omega_max, c.delta_max])
 
@@ -317,11 +329,26 @@ class Race(Task):
         fastest = np.sort(laps)[:max(1, int(round(0.8 * len(laps))))] if len(laps) else laps
         cost = -progress + safety
         finite = bool(np.isfinite(cost))
+        predicted = self._prediction_errors(measured)
         return Score(cost if finite else float("inf"), finite and not outside, {
             "safety": safety, "progress": progress, "track_exits": float(exits),
             "lap_time": float(fastest.mean()) if len(fastest) else float("nan"),
             "laps": float(len(laps)), "speed": float(np.mean(measured[:, 3])),
-            **{f"safety_{k}": float(v.sum()) for k, v in terms.items()}})
+            **{f"safety_{k}": float(v.sum()) for k, v in terms.items()}, **predicted})
+
+    def _prediction_errors(self, measured: np.ndarray) -> dict[str, float]:
+        """RMS over the run of each plan's error against the measured states
+        :data:`PREDICTED_PERIODS` periods later (the model's prediction under the MPC's own
+        driving, which the predictors were not trained on)."""
+        k = PREDICTED_PERIODS
+        steps = len(self._predicted) - k
+        if steps <= 0 or len(measured) < len(self._predicted) + 1:
+            return {f"predicted_{name}_rmse": float("nan") for name, _ in _SCORED}
+        ahead = np.asarray([self._predicted[t][-1] for t in range(steps)])
+        truth = measured[k:k + steps]
+        return {f"predicted_{name}_rmse": float(np.sqrt(np.mean((ahead[:, i] - truth[:, i])
+                                                                 ** 2)))
+                for name, i in _SCORED}
 
     def oracle(self, name, theta_const, plant) -> HeldOracle:
         """``l_r`` that puts the model's front load ``m g l_r / L`` on the plant's current
