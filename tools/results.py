@@ -206,6 +206,25 @@ def _race(root: Path) -> str:
         "on a laptop CPU (another machine and OCP).")
 
 
+def _race_prediction(root: Path) -> str:
+    """Each controller's plans 0.84 s ahead against what followed in the race, beside the
+    predictor's error on the driver's test split."""
+    results = load_results(root, "racing")
+    mpc, test = results["mpc"], results["prediction"]
+    states = (("n", "n [m]"), ("mu", "μ [rad]"), ("v_x", "v_x [m/s]"), ("v_y", "v_y [m/s]"),
+              ("r", "r [rad/s]"))
+    lines = ["| controller | test-split error | " + " | ".join(label for _, label in states)
+             + " |", "|---|---|" + "---|" * len(states)]
+    for name, m in mpc.items():
+        error = test.get(name, {}).get("error_mean")
+        lines.append(f"| `{name}` | {_f(error)} | " + " | ".join(
+            _f(m.get(f"predicted_{key}_rmse_mean"), ".3f") for key, _ in states) + " |")
+    return "\n".join(lines) + (
+        "\n\nRMS over every step of the race of the error between what each step's plan "
+        "predicted 0.84 s (28 periods) ahead and the state measured then, mean over the "
+        "episodes; the test-split error is the prediction table's (the driver's data).")
+
+
 def _section(system_name: str, key: str, root: Path) -> str:
     """A system's own report section (its declaration renders it), from the results."""
     system, results = _system(system_name), load_results(root, system_name)
@@ -425,6 +444,7 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
     out["pendulum.swingup"] = lambda: _swingup(root)
     out["drone.tracking"] = lambda: _tracking(root)
     out["racing.race"] = lambda: _race(root)
+    out["racing.race-prediction"] = lambda: _race_prediction(root)
     out["quickstart.time"] = lambda: _quickstart_time(root)
     out["drone.seeds"] = lambda: _over_seeds("drone", root)
     out["benchmarks.table"] = lambda: _benchmarks(root)

@@ -129,7 +129,7 @@ def closed_loop_figures(fig_dir: Path, decl: ClosedLoop, task, results: dict) ->
             result["theta_const"], task.model.parameter_names, shade=shade,
             shade_label=spec.shade_label,
             states=(_relative(task, episode) if spec.relative_to_reference
-                    else episode.states)[:-1],
+                    else episode.states)[:-1, [spec.channels[0][0]]],
             state_label=spec.channels[0][1], rows=spec.parameter_rows,
             needed=None if spec.needed is None else spec.needed(episode, task.period),
             needed_label=spec.needed_label,

@@ -43,7 +43,8 @@ from hypermpc.systems.racing.data import track_path
 from hypermpc.systems.racing.plant import Car, CarConfig
 from hypermpc.systems.racing.track import Track, load_track
 
-__all__ = ["RaceConfig", "Race", "RacePlant", "lap_times", "race_description"]
+__all__ = ["RaceConfig", "Race", "RacePlant", "lap_times", "race_description",
+           "driving_statistics"]
 
 PREDICTED_PERIODS = 28
 """Control periods over which the plans' predictions are scored (0.84 s, about the
@@ -111,6 +112,18 @@ def race_description(settings: dict) -> str:
             "states. Success: the car's centre never left the track; a track exit is the "
             "car's body crossing a boundary. `oracle`: `const_l`'s θ with the l_r that puts "
             "the model's front load on the plant's current one, held over the horizon.")
+
+
+def driving_statistics(states: np.ndarray, period: float, delta_max: float) -> dict:
+    """How a run drives, from ``[T, 5]`` samples ``[v_x, v_y, r, ω, δ]`` every ``period``:
+    the 95th percentiles of v_x, |v_y| and |dω/dt| (differences over one period) and the
+    fraction of samples with the steering within 5 % of ``delta_max``."""
+    states = np.asarray(states, float)
+    rate = np.abs(np.diff(states[:, 3])) / period
+    return {"v_x_p95": float(np.percentile(states[:, 0], 95)),
+            "v_y_p95": float(np.percentile(np.abs(states[:, 1]), 95)),
+            "omega_rate_p95": float(np.percentile(rate, 95)) if rate.size else float("nan"),
+            "steer_at_limit": float(np.mean(np.abs(states[:, 4]) >= 0.95 * delta_max))}
 
 
 def lap_times(s: np.ndarray, dt: float, length: float) -> np.ndarray:
@@ -334,7 +347,8 @@ class Race(Task):
             "safety": safety, "progress": progress, "track_exits": float(exits),
             "lap_time": float(fastest.mean()) if len(fastest) else float("nan"),
             "laps": float(len(laps)), "speed": float(np.mean(measured[:, 3])),
-            **{f"safety_{k}": float(v.sum()) for k, v in terms.items()}, **predicted})
+            **{f"safety_{k}": float(v.sum()) for k, v in terms.items()}, **predicted,
+            **driving_statistics(measured[:, 3:8], c.dt, c.delta_max)})
 
     def _prediction_errors(self, measured: np.ndarray) -> dict[str, float]:
         """RMS over the run of each plan's error against the measured states

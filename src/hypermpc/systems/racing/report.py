@@ -82,9 +82,37 @@ def _render_load_transfer(rows: dict, results: dict) -> list[str]:
         "implies none. The plant's row fits its own front loads the same way."]
 
 
+def _driving(ctx) -> dict | None:
+    """How the driver of the data drives, by the race's own measures (every episode of the
+    data, sampled at the race's control period)."""
+    from hypermpc.systems.racing.race import RaceConfig, driving_statistics
+
+    config = RaceConfig()
+    step = max(1, round(config.dt / ctx.dataset.schema.sample_time))
+    rows = [np.column_stack([e.states, e.controls])[::step] for e in ctx.dataset.episodes]
+    if not rows:
+        return None
+    stats = [driving_statistics(r, config.dt, config.delta_max) for r in rows if len(r) > 1]
+    return {"data": {k: float(np.mean([s[k] for s in stats])) for k in stats[0]}}
+
+
+def _render_driving(rows: dict, results: dict) -> list[str]:
+    names = ("v_x_p95", "v_y_p95", "omega_rate_p95", "steer_at_limit")
+    race = results.get("mpc", {})
+    table = [("the driver's data", *(fmt(rows["data"].get(k), ".3g") for k in names))]
+    table += [(code(n), *(fmt(m.get(f"{k}_mean"), ".3g") for k in names))
+              for n, m in race.items()]
+    return Table(("who drives", "v_x p95 [m/s]", "|v_y| p95 [m/s]", "|dω/dt| p95 [m/s²]",
+                  "steering at its limit [fraction]"), table).markdown() + [
+        "", "Means over the data's episodes and over each controller's race episodes; "
+        "dω/dt over one control period, the limit within 5 % of the race's steering bound."]
+
+
 def sections():
     """The racing system's own report sections."""
-    return (Section("load_transfer", "Load transfer: the CG height each predictor's l_r "
+    return (Section("driving", "How the MPC drives against the driver of the data",
+                    _driving, _render_driving),
+            Section("load_transfer", "Load transfer: the CG height each predictor's l_r "
                     "implies", _load_transfer, _render_load_transfer),
             anticipation_section(Anticipation(
         true_l_r, (("front_load", ("l_r",)),),
