@@ -51,7 +51,7 @@ def test_control_races_a_run_on_a_users_track_and_the_oracle_too(tmp_path):
     run = write_constant_run(tmp_path / "const", SINGLE_TRACK, SINGLE_TRACK.nominal,
                              system="racing")
     track = write_circle_track(tmp_path / "circle.csv")
-    for extra, out in (([], "c"), (["--oracle", "oracle"], "o")):
+    for extra, out in ((["--log-data"], "c"), (["--oracle", "oracle"], "o")):
         result = CliRunner().invoke(main, [
             "control", "racing", "--model", str(run), "--out", str(tmp_path / out),
             "--preset", "tiny", "--track", str(track), "--seconds", "0.9", *extra])
@@ -62,6 +62,17 @@ def test_control_races_a_run_on_a_users_track_and_the_oracle_too(tmp_path):
         for key in ("lap_time", "safety", "track_exits", "progress"):
             assert f"{key}_mean" in summary and f"{key}_median" in summary
         assert summary["progress_mean"] > 0.9  # 0.9 s at about 2 m/s
+    # the logged episodes are at the predictor's 10 ms: three rows a 30 ms period, the
+    # measured wheel speed and steering as controls, the plans shifted to each row
+    from hypermpc.data import load_dataset
+
+    logged = load_dataset(tmp_path / "c" / "data", SINGLE_TRACK)
+    assert logged.schema.sample_time == pytest.approx(0.01)
+    episode = logged.episodes[0]
+    assert len(episode.states) == 3 * 30  # 0.9 s
+    assert np.all(np.diff(episode.states[:, 0]) < 0.2)  # consecutive 10 ms samples
+    assert episode.planned.shape[0] == len(episode.states)
+    np.testing.assert_allclose(episode.planned[1, :-1], episode.planned[0, 1:])
     bad = CliRunner().invoke(main, ["control", "racing", "--model", str(run), "--out",
                                     str(tmp_path / "x"), "--preset", "tiny", "--track",
                                     str(tmp_path / "missing.csv")])

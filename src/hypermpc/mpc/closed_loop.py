@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hypermpc.models import DynamicsModel
+from hypermpc.mpc.closed_loop_data import SampleLog
 from hypermpc.mpc.controller import HyperMPC, ParameterSource, PredictorParameters
 from hypermpc.mpc.episodes import EpisodeResult, Score, episode_record, summarise
 from hypermpc.mpc.ocp import OCP
@@ -52,6 +53,11 @@ class Plant(abc.ABC):
         its start and before its end (a control period of several training samples: the
         history is fed at the rate the predictor was trained at); default none."""
         return []
+
+    def sample_hidden(self) -> list[dict[str, float]] | None:
+        """The hidden signals at :meth:`samples` (None, default: a logged dataset gives
+        those samples the hidden signals of the period's start)."""
+        return None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -254,7 +260,7 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
     controller.reset(task.predictor_state(obs), task.predictor_control(obs, last))
     T = task.n_steps
     states, hidden, thetas, plans, stage_theta = [], [], [], [], []
-    predictor_states, planned = [], []
+    log = SampleLog() if keep_data else None
     applied = np.zeros((T, last.shape[0]))
     solve_ms, inference_ms = np.zeros(T), np.zeros(T)
     failed, inexact, retried, over_budget, outside, statuses = 0, 0, 0, 0, 0, {}
@@ -262,11 +268,7 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
         x = task.mpc_state(obs, last)
         states.append(x)
         hidden.append(plant.hidden())
-        if keep_data:
-            predictor_states.append(task.predictor_state(obs))
         plan, info = controller.step(x, task.reference(t))
-        if keep_data:
-            planned.append(info.planned)
         control = task.applied_control(plan)
         applied[t] = control
         thetas.append(info.theta[0])
@@ -281,27 +283,29 @@ def run_episode(controller: HyperMPC, plant: Plant, task: Task, initial, *,
         if not info.status.success:
             failed += 1
             statuses[info.status.message] = statuses.get(info.status.message, 0) + 1
-        controller.observe(task.predictor_state(obs), task.predictor_control(obs, control))
+        samples = [np.array(obs, dtype=float)]  # a plant may reuse its observation array
         obs = plant.step(control)
-        for sample in plant.samples():
-            controller.observe(task.predictor_state(sample),
-                               task.predictor_control(sample, control))
+        samples += plant.samples()
+        inside = plant.sample_hidden() if keep_data else None
+        for j, sample in enumerate(samples):
+            state, u = task.predictor_state(sample), task.predictor_control(sample, control)
+            controller.observe(state, u)
+            if log is not None:
+                log.add(state, u, hidden[-1] if j == 0 or inside is None else inside[j - 1],
+                        info.planned, offset=j)
         last = control
     states.append(task.mpc_state(obs, last))
     hidden.append(plant.hidden())
-    if keep_data:
-        predictor_states.append(task.predictor_state(obs))
     states = np.asarray(states)
     signals = {k: np.array([h[k] for h in hidden], dtype=float) for k in hidden[0]}
+    data = log.fields(task.predictor_state(obs)) if log is not None else {}
     return EpisodeResult(x0=initial, states=states, applied=applied, hidden=signals,
                          theta=np.asarray(thetas), score=task.score(states, applied),
                          failed_steps=failed, solve_ms=solve_ms, inference_ms=inference_ms,
                          statuses=statuses, inexact_steps=inexact, retried_steps=retried,
                          over_budget_steps=over_budget, theta_out_of_range_steps=outside,
                          period_ms=task.period * 1e3, plans=plans if keep_plans else None,
-                         stage_theta=np.asarray(stage_theta) if keep_plans else None,
-                         predictor_states=np.asarray(predictor_states) if keep_data else None,
-                         planned=np.asarray(planned, np.float32) if keep_data else None)
+                         stage_theta=np.asarray(stage_theta) if keep_plans else None, **data)
 
 
 def make_controller(task: Task, run_dir: str | Path, plant: Plant, oracle: str | None = None

@@ -44,10 +44,17 @@ class EpisodeResult:
         plans: with ``keep_plans``, every step's :class:`~hypermpc.mpc.solver.Plan` (the
             prediction the applied control came from); otherwise None.
         stage_theta: with ``keep_plans``, ``[T, N, P]`` the stage-wise θ of every step.
-        predictor_states: with ``keep_data``, ``[T + 1, nx]`` the predictor model's states
-            as its history recorded them (:meth:`Task.predictor_state`); otherwise None.
-        planned: with ``keep_data``, ``[T, H, nu]`` the planned controls the predictor was
-            given at every step (on its sample grid); otherwise None.
+        predictor_states: with ``keep_data``, ``[S + 1, nx]`` the predictor model's states
+            as its history recorded them, one per sample it was fed (``S = T`` unless the
+            plant reports samples inside a period, :meth:`Plant.samples`); otherwise None.
+        predictor_controls: with ``keep_data``, ``[S, nu]`` the controls the history
+            recorded with them.
+        sample_hidden: with ``keep_data``, the plant's hidden signals at those samples
+            (each ``[S]``; a sample inside a period has the period's start values unless
+            the plant reports its own, :meth:`Plant.sample_hidden`).
+        planned: with ``keep_data``, ``[S, H, nu]`` the planned controls the predictor was
+            given at each control step (on its sample grid), for a sample inside a period
+            shifted by the samples since the step; otherwise None.
     """
 
     x0: np.ndarray
@@ -68,6 +75,8 @@ class EpisodeResult:
     plans: list | None = None
     stage_theta: np.ndarray | None = None
     predictor_states: np.ndarray | None = None
+    predictor_controls: np.ndarray | None = None
+    sample_hidden: dict | None = None
     planned: np.ndarray | None = None
 
     @property

@@ -142,7 +142,8 @@ class RacePlant(Plant):
     def __init__(self, tracks: tuple[Track, ...], period: float, car: CarConfig):
         self.tracks, self.car = tracks, Car(car)
         self._steps = round(period / car.control_dt)
-        self.track, self._laps, self._last_s, self._samples = tracks[0], 0, 0.0, []
+        self.track, self._laps, self._last_s = tracks[0], 0, 0.0
+        self._samples, self._hidden = [], []
 
     def _observe(self) -> np.ndarray:
         st = self.car.state
@@ -165,16 +166,20 @@ class RacePlant(Plant):
         return self._observe()
 
     def step(self, control) -> np.ndarray:
-        self._samples = []
+        self._samples, self._hidden = [], []
         for k in range(self._steps):
             self.car.step(float(control[0]), float(control[1]))
             obs = self._observe()
             if k < self._steps - 1:
                 self._samples.append(obs)
+                self._hidden.append(self.hidden())
         return obs
 
     def samples(self) -> list[np.ndarray]:
         return list(self._samples)
+
+    def sample_hidden(self) -> list[dict[str, float]]:
+        return list(self._hidden)
 
     def hidden(self) -> dict[str, float]:
         h = self.car.hidden
