@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from hypermpc.cli import main
@@ -21,9 +22,16 @@ def _reproduce(out, *extra):
     return result.output
 
 
-def test_a_toy_system_runs_the_whole_experiment_and_reuses_its_runs(tmp_path):
-    out = tmp_path / "toy"
+@pytest.fixture(scope="module")
+def toy_experiment(tmp_path_factory):
+    """The toy's tiny experiment, run once for this module's tests."""
+    out = tmp_path_factory.mktemp("engine") / "toy"
     _reproduce(out)
+    return out
+
+
+def test_a_toy_system_runs_the_whole_experiment_and_reuses_its_runs(toy_experiment):
+    out = toy_experiment
     results = json.loads((out / "results.json").read_text())
     assert results["system"] == "toy" and results["preset"] == "tiny"
     # the default system's table order; improvements against the declared reference
@@ -75,3 +83,43 @@ def test_seeds_give_mean_and_std_across_training_seeds(tmp_path):
     r2 = summary["anticipation"]["hyperpm"]["r2_mass"]  # a section's numbers across seeds too
     assert r2["n"] == 2 and r2["mean"] == np.mean(list(r2["per_seed"].values()))
     assert "## Anticipation" in (out / "report.md").read_text()
+
+
+def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbers(
+        toy_experiment, tmp_path):
+    out, rounds = toy_experiment, tmp_path / "improve"
+
+    def improve():
+        result = CliRunner().invoke(main, [
+            "improve", TOY, "--preset", "tiny", "--run", str(out), "--out", str(rounds),
+            "--rounds", "1", "--controllers", "const_l,hyperpm", "--episodes", "2",
+            "--epochs", "1"])
+        assert result.exit_code == 0, result.output
+        return json.loads((rounds / "improve.json").read_text())
+
+    results = improve()
+    assert [r["round"] for r in results["rounds"]] == [0, 1]
+    for row in results["rounds"]:
+        assert set(row["held_out"]) == set(row["prediction"]) == {"const_l", "hyperpm"}
+        for m in row["held_out"].values():
+            assert {"cost_mean", "success_rate", "solver_failure_rate"} <= set(m)
+    # round 0 is the offline runs on the held-out initial conditions: the reproduce's own
+    offline = json.loads((out / "results.json").read_text())["mpc"]
+    assert results["rounds"][0]["held_out"]["hyperpm"]["cost_mean"] == \
+        offline["hyperpm"]["cost_mean"]
+    # round 1 was fine-tuned from round 0's weights on the original training episodes and
+    # its own closed loop's, logged from other initial conditions
+    config = json.loads((rounds / "round_1" / "runs" / "hyperpm" / "config.json").read_text())
+    assert config["weights_run"] == str(out / "runs" / "hyperpm")
+    split = json.loads((rounds / "round_1" / "data" / "hyperpm" / "split.json").read_text())
+    logged = [i for i in split["train"] if i.startswith("cl0_")]
+    assert len(logged) == 2 and not any(i.startswith("cl") for i in split["test"])
+    assert "| 1 |" in (rounds / "report.md").read_text()
+    # run again (as after an interruption): the fine-tuned runs are kept, the numbers agree
+    again = improve()
+
+    def numbers(rows):  # what the closed loops and the evaluation decide (not their times)
+        return [({n: (m["cost_mean"], m["success_rate"], m["solver_failure_rate"])
+                  for n, m in r["held_out"].items()}, r["prediction"]) for r in rows]
+
+    assert numbers(again["rounds"]) == numbers(results["rounds"])

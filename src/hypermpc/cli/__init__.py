@@ -105,10 +105,14 @@ def generate(ctx, system: str, out_dir: str, episodes: int | None, seed: int,
               default=None, help='The episodes of each split as JSON {"train": [ids], "val": '
               '[ids], "test": [ids]} (default: 70/20/10 %% by episode, seed 42, or the '
               "system's fixed split).")
+@click.option("--weights-from", "weights_from", type=click.Path(exists=True, file_okay=False),
+              default=None, help="A trained run of the same predictor to fine-tune: its "
+              "weights, θ and input normalisation are the start (e.g. on data that adds "
+              "closed-loop episodes, `control --log-data`).")
 @click.pass_context
 @_user_errors
 def train(ctx, system, data_dir, run_dir, epochs, seed, init_run, resume, overwrite,
-          split_file, predictor, preset):
+          split_file, weights_from, predictor, preset):
     """Train one predictor on a dataset; keeps the epoch with the best validation error."""
     from hypermpc.experiment.pipeline import train_run
 
@@ -118,7 +122,7 @@ def train(ctx, system, data_dir, run_dir, epochs, seed, init_run, resume, overwr
     outcome = train_run(ctx.meta["system"], predictor, data_dir, out, preset_name=preset,
                         epochs=epochs, seed=seed, init_run=init_run, resume=resume,
                         overwrite=overwrite, progress=_progress_factory(predictor),
-                        split_file=split_file)
+                        split_file=split_file, weights_from=weights_from)
     click.echo(f"{predictor}: best validation error {outcome.best_val_error:.5g} at epoch "
                f"{outcome.best_epoch}; {outcome.result.description}; checkpoint in {out}")
     if outcome.status != "completed":

@@ -211,3 +211,54 @@ def sweep(ctx, system, setting, out_dir, data_path, seed, init_run, reuse_runs, 
     _fail_jobs(payload.get("failed_jobs"))
 
 
+
+
+def _improve_params(system) -> list[click.Parameter]:
+    return [click.Option(["--preset"], default="quick", show_default=True,
+                         type=_choice(system.presets if system else ()),
+                         help="Preset of the runs in --run (its windows, split and tasks)."),
+            click.Option(["--task"], default=None, type=_choice(
+                [t.name for t in system.tasks] if system else ()),
+                help="Closed-loop task [default: the system's first].")]
+
+
+@main.command(cls=SystemCommand, system_params=_improve_params)
+@_system_arg
+@click.option("--run", "run_dir", required=True, type=click.Path(exists=True, file_okay=False),
+              help="A `hypermpc reproduce` output folder: its data and runs/CONTROLLER are "
+              "round 0.")
+@click.option("--out", "out_dir", required=True, type=click.Path(),
+              help="Output folder: improve.json, report.md, round_R/ (logs, data, runs).")
+@click.option("--rounds", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Rounds of closed-loop data and fine-tuning.")
+@click.option("--controllers", default="hyperpm,const_l,hd_l", show_default=True,
+              help="The predictors improved, each on its own closed loop (comma-separated).")
+@click.option("--episodes", type=click.IntRange(min=1), default=None,
+              help="Closed-loop episodes logged per controller and round [default: the "
+              "task's].")
+@click.option("--epochs", type=click.IntRange(min=1), default=None,
+              help="Fine-tuning epochs per round [default: a quarter of the preset's].")
+@_executor_options
+@click.pass_context
+@_user_errors
+def improve(ctx, system, run_dir, out_dir, rounds, controllers, episodes, epochs, workers,
+            executor, address, preset, task):
+    """Rounds of learning from the closed loop: log each controller's own episodes, add
+    them to the data, fine-tune, evaluate on held-out initial conditions."""
+    from pathlib import Path
+
+    from hypermpc.experiment.improve import ImproveSettings
+    from hypermpc.experiment.improve import improve as run
+
+    names = tuple(n.strip() for n in controllers.split(",") if n.strip())
+    settings = ImproveSettings(rounds=rounds, controllers=names, episodes=episodes,
+                               epochs=epochs, task=task)
+    out = _writable_folder(out_dir)
+    with _pool(workers, executor, address) as pool:
+        results = run(ctx.meta["system"], Path(run_dir), out, settings, preset_name=preset,
+                      pool=pool, log=_echo)
+    for row in results["rounds"]:
+        click.echo(f"round {row['round']}: " + ", ".join(
+            f"{n} cost {m['cost_mean']:.4g}" for n, m in row["held_out"].items()))
+    click.echo(f"wrote {out / 'improve.json'} and {out / 'report.md'}")
+    _fail_jobs(results.get("failed_jobs"))

@@ -12,15 +12,18 @@ from __future__ import annotations
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 from hypermpc.data import DataError
 from hypermpc.data.folder import generated_dataset
+from hypermpc.experiment.control import save_closed_loop_data
 from hypermpc.experiment.pipeline import load_system_data, train_run
 from hypermpc.experiment.registry import get_system
 from hypermpc.experiment.system import ClosedLoop, System
 from hypermpc.mpc.closed_loop import run_controller
 from hypermpc.training.checkpoint import RunStatus
+from hypermpc.training.run_config import RunConfig
 from hypermpc.training.trainer import TrainingDiverged
 
 __all__ = ["TrainJob", "GenerateJob", "ControlJob", "train_job", "generate_job",
@@ -43,6 +46,9 @@ class TrainJob:
         reuse: keep a completed run of the same configuration and data.
         verbose: print a line per epoch.
         override: settings this run changes (a sweep's value), None: none.
+        epochs: the run's epochs instead of the preset's (None: the preset's).
+        split_file: the episodes of each split as a JSON file (None: the system's split).
+        weights_from: a trained run of the same predictor to fine-tune (None: fresh).
     """
 
     system: str
@@ -56,6 +62,9 @@ class TrainJob:
     reuse: bool = False
     verbose: bool = False
     override: Mapping[str, Any] | None = None
+    epochs: int | None = None
+    split_file: str | None = None
+    weights_from: str | None = None
 
 
 @dataclass(frozen=True)
@@ -91,6 +100,9 @@ class ControlJob:
         oracle: the task's oracle this controller is, None: the run's predictor.
         data: the data of a task that takes its episodes from data.
         overrides: task settings this job changes (e.g. the plant's rope length).
+        log_data: a folder the episodes are saved to as a dataset of the run's predictor
+            model (:func:`hypermpc.experiment.control.save_closed_loop_data`); None: none.
+        split: the split whose episodes a task that takes them from data gets.
     """
 
     system: str
@@ -101,6 +113,8 @@ class ControlJob:
     oracle: str | None = None
     data: str | None = None
     overrides: Mapping[str, Any] | None = None
+    log_data: str | None = None
+    split: str = "test"
 
 
 def train_job(job: TrainJob) -> dict:
@@ -119,7 +133,9 @@ def train_job(job: TrainJob) -> dict:
         outcome = train_run(system, job.spec, job.data, job.run_dir, preset_name=job.preset,
                             seed=job.seed, init_run=job.init_run, reuse=job.reuse,
                             overwrite=True, on_epoch=on_epoch if job.verbose else None,
-                            override=None if job.override is None else dict(job.override))
+                            override=None if job.override is None else dict(job.override),
+                            epochs=job.epochs, split_file=job.split_file,
+                            weights_from=job.weights_from)
         status, reused = RunStatus(outcome.status), outcome.reused
         best, epoch = outcome.best_val_error, outcome.best_epoch
     except TrainingDiverged as exc:
@@ -142,16 +158,22 @@ def control_job(job: ControlJob) -> dict:
     system = get_system(job.system)
     decl = system.task(job.task)
     settings = replace(decl.settings_for(job.preset), **(job.overrides or {}))
-    return run_controller(make_task(system, decl, settings, job.data), job.run_dir,
-                          oracle=job.oracle, name=job.controller)
+    task = make_task(system, decl, settings, job.data, job.split)
+    result = run_controller(task, job.run_dir, oracle=job.oracle, name=job.controller,
+                            keep_data=job.log_data is not None)
+    if job.log_data is not None:
+        save_closed_loop_data(Path(job.log_data), result["episodes"], task,
+                              RunConfig.read(job.run_dir))
+    return result
 
 
-def make_task(system: System, decl: ClosedLoop, settings, data_path=None):
-    """The task of ``decl`` with ``settings``; a task that needs data gets the test split."""
+def make_task(system: System, decl: ClosedLoop, settings, data_path=None, split: str = "test"):
+    """The task of ``decl`` with ``settings``; a task that needs data gets the episodes of
+    ``split`` (default the test split)."""
     if not decl.needs_data:
         return decl.task(settings)
     if data_path is None:
         raise DataError(f"task {decl.name!r} takes its episodes from the data; pass --data")
     preset = next(iter(system.presets.values()))
-    dataset, split = load_system_data(system, data_path, preset)
-    return decl.task(settings, dataset.subset(split["test"]))
+    dataset, episodes = load_system_data(system, data_path, preset)
+    return decl.task(settings, dataset.subset(episodes[split]))

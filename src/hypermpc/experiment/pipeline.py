@@ -84,6 +84,24 @@ def _theta_init(init_run, model) -> np.ndarray | None:
     return np.asarray(predictor.theta_const, dtype=float)
 
 
+def _weights_start(run_dir, spec, model):
+    """``(predictor, config)`` of the run a fine-tuning starts from.
+
+    Raises:
+        CheckpointError: not a run of the same predictor and model.
+    """
+    predictor, config = load_run(run_dir)
+    if config.model != model.name or config.predictor.name != spec.name:
+        raise CheckpointError(f"--weights-from {run_dir}: it is a run of {config.name!r} on "
+                              f"the model {config.model!r}; fine-tuning needs a run of "
+                              f"{spec.name!r} on {model.name!r}")
+    if config.predictor != spec:
+        raise CheckpointError(f"--weights-from {run_dir}: its {spec.name!r} has other "
+                              "settings than the preset's (architecture, penalty or batch); "
+                              "fine-tune with the preset it was trained with")
+    return predictor, config
+
+
 def _prepare_folder(run_dir: Path, config: RunConfig, resume: bool, overwrite: bool,
                     reuse: bool) -> str:
     """``fresh``, ``resume`` or ``reuse`` for this run directory, or an error saying why not."""
@@ -146,8 +164,8 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
               run_dir: str | Path, *, preset_name: str = "quick", epochs: int | None = None,
               seed: int = 0, init_run: str | Path | None = None, resume: bool = False,
               overwrite: bool = False, reuse: bool = False, progress=None, on_epoch=None,
-              override: dict | None = None, split_file: str | Path | None = None
-              ) -> TrainOutcome:
+              override: dict | None = None, split_file: str | Path | None = None,
+              weights_from: str | Path | None = None) -> TrainOutcome:
     """Train one predictor on a dataset into ``run_dir`` (holding its lock meanwhile).
 
     Args:
@@ -171,6 +189,9 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
             configuration.
         split_file: the episodes of each split as a JSON file (:func:`read_split_file`)
             instead of the system's split.
+        weights_from: a trained run of the same predictor whose weights, θ and input
+            normalisation this run starts from (fine-tuning on other data, e.g. closed-loop
+            episodes); ``init_run`` is then not used.
 
     Raises:
         DataError: the data cannot be loaded.
@@ -188,8 +209,11 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
     train = split_windows(dataset, split["train"], preset, "train", extras=False)
     val = split_windows(dataset, split["val"], preset, "val", extras=False)
     model = system.model
-    normaliser = HistoryNormaliser.fit(model, train.history_states, train.history_controls)
-    theta_init = _theta_init(init_run, model) if spec.init_from else None
+    start = None if weights_from is None else _weights_start(weights_from, spec, model)
+    normaliser = (HistoryNormaliser.fit(model, train.history_states, train.history_controls)
+                  if start is None else start[1].normaliser.build())
+    theta_init = (np.asarray(start[1].theta_init) if start is not None else
+                  _theta_init(init_run, model) if spec.init_from else None)
     config = RunConfig.for_model(
         model, system=system.name, system_source=system.source, preset=preset.name,
         predictor=spec, normaliser=NormaliserConfig.of(normaliser), history=preset.history,
@@ -201,16 +225,17 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
         split={k: tuple(v) for k, v in split.items()},
         data={**fingerprint(dataset, split), "path": str(Path(data_path).resolve())},
         environment=environment(),
-        init_run=None if init_run is None else str(init_run))
+        init_run=None if init_run is None or start is not None else str(init_run),
+        weights_run=None if weights_from is None else str(weights_from))
     with FolderLock(run_dir, "run directory"):
         mode = _prepare_folder(run_dir, config, resume, overwrite, reuse)
         if mode == "reuse":
             history = RunHistory.read(run_dir)
             return TrainOutcome(spec.name, history.status, history.best_val_error,
                                 history.best_epoch, reused=True)
-        predictor = build_predictor(spec, model, normaliser, horizon=preset.horizon,
-                                    theta_init=theta_init, key=jax.random.PRNGKey(seed),
-                                    sample_time=dataset.schema.sample_time)
+        predictor = start[0] if start is not None else build_predictor(
+            spec, model, normaliser, horizon=preset.horizon, theta_init=theta_init,
+            key=jax.random.PRNGKey(seed), sample_time=dataset.schema.sample_time)
         result = fit(predictor, spec, config.train, train, val,
                      dt=dataset.schema.sample_time, weights=np.asarray(system.state_weights),
                      run_dir=run_dir, run_config=config, resume=mode == "resume",

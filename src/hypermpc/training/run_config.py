@@ -78,6 +78,8 @@ class RunConfig:
         sample_time: s.
         theta_init: the θ the predictor started from.
         init_run: the run directory θ_init came from (or None).
+        weights_run: the trained run whose weights and normaliser this run started from
+            (fine-tuning; None: a fresh network).
         train: the optimisation settings.
         state_weights: loss and metric weight per state.
         schema: the dataset's schema.
@@ -104,6 +106,7 @@ class RunConfig:
     data: dict[str, Any] = field(default_factory=dict)
     environment: dict[str, Any] = field(default_factory=dict)
     init_run: str | None = None
+    weights_run: str | None = None
     system_source: str | None = None
     model_source: str | None = None
 
