@@ -17,7 +17,7 @@ from typing import Any
 
 from hypermpc.data import DataError
 from hypermpc.data.folder import generated_dataset
-from hypermpc.experiment.control import save_closed_loop_data
+from hypermpc.experiment.logged_data import save_closed_loop_data
 from hypermpc.experiment.pipeline import load_system_data, train_run
 from hypermpc.experiment.registry import get_system
 from hypermpc.experiment.system import ClosedLoop, System
