@@ -229,6 +229,9 @@ def _improve_params(system) -> list[click.Parameter]:
               "round 0.")
 @click.option("--out", "out_dir", required=True, type=click.Path(),
               help="Output folder: improve.json, report.md, round_R/ (logs, data, runs).")
+@click.option("--data", "data_dir", type=click.Path(exists=True, file_okay=False),
+              default=None, help="The runs' data [default: RUN/data; a --seeds run's seed_S "
+              "folder shares its parent's data].")
 @click.option("--rounds", type=click.IntRange(min=1), default=3, show_default=True,
               help="Rounds of closed-loop data and fine-tuning.")
 @click.option("--controllers", default="hyperpm,const_l,hd_l", show_default=True,
@@ -241,8 +244,8 @@ def _improve_params(system) -> list[click.Parameter]:
 @_executor_options
 @click.pass_context
 @_user_errors
-def improve(ctx, system, run_dir, out_dir, rounds, controllers, episodes, epochs, workers,
-            executor, address, preset, task):
+def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episodes, epochs,
+            workers, executor, address, preset, task):
     """Rounds of learning from the closed loop: log each controller's own episodes, add
     them to the data, fine-tune, evaluate on held-out initial conditions."""
     from pathlib import Path
@@ -256,7 +259,7 @@ def improve(ctx, system, run_dir, out_dir, rounds, controllers, episodes, epochs
     out = _writable_folder(out_dir)
     with _pool(workers, executor, address) as pool:
         results = run(ctx.meta["system"], Path(run_dir), out, settings, preset_name=preset,
-                      pool=pool, log=_echo)
+                      pool=pool, log=_echo, data=None if data_dir is None else Path(data_dir))
     for row in results["rounds"]:
         click.echo(f"round {row['round']}: " + ", ".join(
             f"{n} cost {m['cost_mean']:.4g}" for n, m in row["held_out"].items()))

@@ -120,9 +120,11 @@ def _epochs(preset, name: str, settings: ImproveSettings) -> int:
 
 
 def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
-            preset_name: str = "quick", pool, log=print) -> dict:
-    """Run the rounds into ``out`` from the reproduce folder ``run`` (its ``data`` and
-    ``runs/<controller>``); writes and returns ``improve.json``'s content.
+            preset_name: str = "quick", pool, log=print, data: Path | None = None) -> dict:
+    """Run the rounds into ``out`` from the reproduce folder ``run`` (its
+    ``runs/<controller>``, and its ``data`` unless ``data`` is given, e.g. the shared data
+    of a ``--seeds`` run's ``seed_S`` folder); writes and returns ``improve.json``'s
+    content.
 
     Raises:
         ConfigError: ``run`` lacks a controller's run or the data, or a controller is not a
@@ -131,10 +133,10 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
     t0 = time.perf_counter()
     preset = system.preset(preset_name)
     decl = system.task(settings.task)
-    original = run / "data"
+    original = Path(data) if data is not None else run / "data"
     if not original.exists():
         raise ConfigError(f"--run {run}: no data folder; point at a `hypermpc reproduce` "
-                          "output folder")
+                          "output folder or give --data")
     for name in settings.controllers:
         preset.spec(name)
         if not (run / "runs" / name).exists():
@@ -144,7 +146,7 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
     episodes = settings.episodes or base.n_episodes
     # a task whose episodes come from data: held out on the test split, trained on the
     # training split's references (its seed does not choose them)
-    data = str(original) if decl.needs_data else None
+    task_data = str(original) if decl.needs_data else None
 
     def run_of(r: int, name: str) -> Path:
         return run / "runs" / name if r == 0 else out / f"round_{r}" / "runs" / name
@@ -154,7 +156,7 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
         for name in settings.controllers:
             after = (f"train:{r}:{name}",) if r else ()
             jobs.append(Job(f"held_out:{r}:{name}", control_job, (ControlJob(
-                system.ref, decl.name, preset.name, name, str(run_of(r, name)), data=data),),
+                system.ref, decl.name, preset.name, name, str(run_of(r, name)), data=task_data),),
                 after=after, cost=2.0 * base.n_episodes))
             if r == settings.rounds:
                 continue
@@ -162,7 +164,7 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
             jobs.append(Job(f"log:{r + 1}:{name}", control_job, (ControlJob(
                 system.ref, decl.name, preset.name, name, str(run_of(r, name)),
                 overrides={"seed": TRAINING_SEED + r + 1, "n_episodes": episodes},
-                log_data=str(logs[-1]), data=data, split="train"),), after=after,
+                log_data=str(logs[-1]), data=task_data, split="train"),), after=after,
                 cost=2.0 * episodes))
             merged = out / f"round_{r + 1}" / "data" / name
             jobs.append(Job(f"merge:{r + 1}:{name}", merge_job, (MergeJob(
@@ -179,8 +181,9 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
     outcomes = pool.run(jobs)
     failed = {n: o.error for n, o in outcomes.items() if not o.ok}
     results = {"system": system.name, "preset": preset.name, "task": decl.name,
-               "run": str(run), "settings": {**settings.__dict__, "episodes": episodes,
-                                              "controllers": list(settings.controllers)},
+               "run": str(run), "data": str(original),
+               "settings": {**settings.__dict__, "episodes": episodes,
+                            "controllers": list(settings.controllers)},
                "rounds": [_round(r, settings, outcomes, run_of, original)
                           for r in range(settings.rounds + 1)],
                "failed_jobs": failed, "timing": {"total_s": time.perf_counter() - t0}}
