@@ -25,6 +25,7 @@ import drone_datagen  # noqa: E402
 import drone_mpc  # noqa: E402
 import inference  # noqa: E402
 import mpc  # noqa: E402
+import racing_mpc  # noqa: E402
 import swingup_mpc  # noqa: E402
 import train_step  # noqa: E402
 
@@ -32,7 +33,7 @@ from hypermpc._env import environment  # noqa: E402
 
 MODULES = (("train_step", train_step), ("inference", inference), ("datagen", datagen),
            ("mpc", mpc), ("swingup_mpc", swingup_mpc), ("drone_datagen", drone_datagen),
-           ("drone_mpc", drone_mpc))
+           ("drone_mpc", drone_mpc), ("racing_mpc", racing_mpc))
 
 
 def _commit() -> str | None:

@@ -294,6 +294,39 @@ def _over_seeds(system_name: str, root: Path) -> str:
                                f"(`{path.relative_to(root)}`).")
 
 
+def _race_over_seeds(root: Path) -> str:
+    """``results/racing-quick-seeds.json``: each controller's race and its test error, mean
+    ± std across the training seeds."""
+    path = results_path(root, "racing", seeds=True)
+    if not path.exists():
+        raise RenderError(f"{path} is missing: run `hypermpc reproduce racing --preset quick "
+                          "--seeds 0,1,2 --out DIR` and `python tools/results.py record "
+                          "racing DIR --seeds`")
+    results = json.loads(path.read_text())
+    race, prediction = results["mpc"], results["prediction"]
+
+    def cell(stats: dict | None, spec: str) -> str:
+        if not stats or stats.get("mean") is None:
+            return "—"
+        return f"{stats['mean']:{spec}} ± {stats['std']:{spec}}"
+
+    columns = (("cost_mean", "total cost ℓ", ".0f"), ("safety_mean", "safety ℓ_s", ".0f"),
+               ("track_exits_mean", "track exits", ".2f"), ("lap_time_mean", "lap time [s]",
+                                                            ".2f"),
+               ("predicted_n_rmse_mean", "plans' n 0.84 s ahead [m]", ".3f"),
+               ("predicted_v_x_rmse_mean", "plans' v_x 0.84 s ahead [m/s]", ".3f"))
+    lines = ["| controller | test error | " + " | ".join(c[1] for c in columns) + " |",
+             "|---|---|" + "---|" * len(columns)]
+    for name, row in race.items():
+        lines.append(f"| `{name}` | {cell(prediction.get(name, {}).get('error_mean'), '.4g')} "
+                     "| " + " | ".join(cell(row.get(k), spec) for k, _, spec in columns) + " |")
+    seeds = ", ".join(map(str, results["seeds"]))
+    return "\n".join(lines) + (f"\n\nTraining seeds {seeds} on the data of seed "
+                               f"{results['data_seed']}; each seed's mean over its race "
+                               f"episodes, then mean ± std across the seeds "
+                               f"(`{path.relative_to(root)}`).")
+
+
 def record_control(root: Path, name: str, folder: Path, command: str,
                    checkout: Path | None = None, wall_s: float | None = None) -> Path:
     """``folder/seed_S/CONTROLLER/control.json`` (``hypermpc control`` per training seed and
@@ -415,6 +448,8 @@ BENCHMARKS = (
     ("drone_mpc_step_ms_n160", "drone MPC step, N = 160, ms", "≤ 6"),
     ("drone_mpc_step_p95_ms_n160", "drone MPC step p95, N = 160, ms", "≤ 10"),
     ("drone_hyperpm_mpc_total_ms_n160", "drone HyperMPC step (inference + solve), ms", "< 10"),
+    ("racing_mpc_step_ms_n80", "racing HyperMPC step (inference + solve), N = 80, ms", "≤ 3"),
+    ("racing_mpc_step_p95_ms_n80", "racing HyperMPC step p95, N = 80, ms", "< 33"),
 )
 
 
@@ -447,6 +482,7 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
     out["racing.race-prediction"] = lambda: _race_prediction(root)
     out["quickstart.time"] = lambda: _quickstart_time(root)
     out["drone.seeds"] = lambda: _over_seeds("drone", root)
+    out["racing.seeds"] = lambda: _race_over_seeds(root)
     out["benchmarks.table"] = lambda: _benchmarks(root)
     for path in sorted((root / "results").glob("*-control-seeds.json")):
         out[f"control.{path.stem}"] = lambda n=path.stem: _control_over_seeds(n, root)
