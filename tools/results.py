@@ -30,6 +30,8 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 DOCUMENTS = ("README.md", "docs/pendulum.md", "docs/drone.md", "docs/f1tenth.md",
              "docs/racing.md", "benchmarks/README.md")
@@ -327,6 +329,42 @@ def _race_over_seeds(root: Path) -> str:
                                f"(`{path.relative_to(root)}`).")
 
 
+def _improve_over_seeds(name: str, root: Path) -> str:
+    """``results/<name>/seed_*/improve.json`` (``hypermpc improve`` per training seed): per
+    round and controller the held-out cost and success and the test-split error, mean ±
+    std across the seeds."""
+    files = sorted((root / "results" / name).glob("seed_*/improve.json"))
+    runs = [json.loads(f.read_text()) for f in files]
+    seeds = [f.parent.name.removeprefix("seed_") for f in files]
+    names = runs[0]["settings"]["controllers"]
+
+    def stats(values, spec: str) -> str:
+        values = [v for v in values if v is not None]
+        if not values:
+            return "—"
+        return f"{np.mean(values):{spec}} ± {np.std(values):{spec}}"
+
+    lines = ["| round | " + " | ".join(f"`{n}` cost (success) | `{n}` test error"
+                                         for n in names) + " |",
+             "|---|" + "---|---|" * len(names)]
+    for k in range(len(runs[0]["rounds"])):
+        cells = []
+        for n in names:
+            held = [r["rounds"][k]["held_out"].get(n) for r in runs]
+            cost = stats([h["cost_mean"] if h else None for h in held], ".0f")
+            success = stats([100 * h["success_rate"] if h else None for h in held], ".0f")
+            error = stats([r["rounds"][k]["prediction"].get(n, {}).get("error_mean")
+                           for r in runs], ".3g")
+            cells += [f"{cost} ({success} %)", error]
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+    settings = runs[0]["settings"]
+    return "\n".join(lines) + (
+        f"\n\nTraining seeds {', '.join(seeds)}; {settings['episodes']} closed-loop episodes "
+        f"per controller and round, held-out cost on the task's own initial conditions, "
+        f"the test error on the original test split; mean ± std across the seeds "
+        f"(`results/{name}/`).")
+
+
 def record_control(root: Path, name: str, folder: Path, command: str,
                    checkout: Path | None = None, wall_s: float | None = None) -> Path:
     """``folder/seed_S/CONTROLLER/control.json`` (``hypermpc control`` per training seed and
@@ -488,7 +526,10 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
         out[f"control.{path.stem}"] = lambda n=path.stem: _control_over_seeds(n, root)
     for folder in sorted((root / "results").glob("*/seed_0")):  # a sweep per seed
         name = folder.parent.name
-        out[f"sweep.{name}"] = lambda name=name: _sweep_over_seeds(name, root)
+        if (folder / "improve.json").exists():
+            out[f"improve.{name}"] = lambda name=name: _improve_over_seeds(name, root)
+        else:
+            out[f"sweep.{name}"] = lambda name=name: _sweep_over_seeds(name, root)
     for s in SYSTEMS:
         for section in _system(s).sections:
             out[f"{s}.section.{section.key}"] = lambda s=s, k=section.key: _section(s, k, root)
