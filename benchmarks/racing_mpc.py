@@ -7,7 +7,8 @@ control step per 30 ms period, warm started from the shifted plan. Three configu
 timed per control step and excluding the plant: a constant θ trajectory (the solve alone,
 ``racing_mpc_solve_ms_n80``), the quick preset's untrained HyperPM feeding θ (the whole
 HyperMPC step, inference and solve: ``racing_mpc_step_ms_n80`` and its p95
-``racing_mpc_step_p95_ms_n80``; the inference alone ``racing_hyperpm_inference_ms_n80``),
+``racing_mpc_step_p95_ms_n80``; the inference alone ``racing_hyperpm_inference_ms_n80``;
+its solve against the constant θ's ``racing_stagewise_over_const_ratio``),
 and the residual model's OCP (``racing_res_mpc_step_ms_n80``: the network's weights are
 parameters of every stage).
 
@@ -95,6 +96,9 @@ def run(steps: int = 300) -> dict:
     results["racing_mpc_step_ms_n80"], results["racing_mpc_step_p95_ms_n80"] = \
         _stats(solve + inference)
     results["racing_hyperpm_inference_ms_n80"] = _stats(inference)[0]
+    # the solve with HyperPM's stage-wise θ against the constant θ's, same run
+    results["racing_stagewise_over_const_ratio"] = \
+        _stats(solve)[0] / results["racing_mpc_solve_ms_n80"]
     results["racing_hyperpm_failed_steps_n80"] = e.failed_steps
 
     res = build_predictor(QUICK.spec("res"), SINGLE_TRACK, normaliser, horizon=QUICK.horizon,
