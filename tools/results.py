@@ -488,6 +488,8 @@ BENCHMARKS = (
     ("drone_hyperpm_mpc_total_ms_n160", "drone HyperMPC step (inference + solve), ms", "< 10"),
     ("racing_mpc_step_ms_n80", "racing HyperMPC step (inference + solve), N = 80, ms", "≤ 3"),
     ("racing_mpc_step_p95_ms_n80", "racing HyperMPC step p95, N = 80, ms", "< 33"),
+    ("racing_stagewise_over_const_ratio", "racing solve, stage-wise / constant θ, N = 80",
+     "≤ 1.1"),
 )
 
 
