@@ -342,6 +342,8 @@ def _improve_over_seeds(name: str, root: Path) -> str:
         values = [v for v in values if v is not None]
         if not values:
             return "—"
+        if len(values) == 1:  # one seed: its value, no spread
+            return f"{values[0]:{spec}}"
         return f"{np.mean(values):{spec}} ± {np.std(values):{spec}}"
 
     lines = ["| round | " + " | ".join(f"`{n}` cost (success) | `{n}` test error"
@@ -361,8 +363,8 @@ def _improve_over_seeds(name: str, root: Path) -> str:
     return "\n".join(lines) + (
         f"\n\nTraining seeds {', '.join(seeds)}; {settings['episodes']} closed-loop episodes "
         f"per controller and round, held-out cost on the task's own initial conditions, "
-        f"the test error on the original test split; mean ± std across the seeds "
-        f"(`results/{name}/`).")
+        f"the test error on the original test split"
+        + ("; mean ± std across the seeds" if len(runs) > 1 else "") + f" (`results/{name}/`).")
 
 
 def record_control(root: Path, name: str, folder: Path, command: str,
