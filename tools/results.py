@@ -176,21 +176,17 @@ def _tracking(root: Path) -> str:
                                "`hyperpm` at about 0.91 of `const_l`'s cost.")
 
 
-_PAPER_RACE_TIMES = {"const_s": (10.76, None), "const_l": (10.53, None), "hd_s": (13.42, 1.56),
-                     "hd_l": (10.65, 1.48), "res": (23.73, None), "hyperpm": (10.61, 1.85)}
-"""The paper's solve and inference times (means) on the real car's computer, ms (its table
-"Comparison of MPC solve time, and parameter inference time")."""
-
-
 def _race(root: Path) -> str:
     results = load_results(root, "racing")
     mpc, settings = results["mpc"], results["mpc_settings"]
+    paper_times = _system("racing").task("race").paper
     lines = ["| controller | total cost ℓ | safety ℓ_s | progress [m] | lap time [s] | "
              "track exits | left the track [% episodes] | episodes with a failed solve | "
              "solve / inference [ms] | paper: solve / inference [ms] |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in mpc.items():
-        solve, inference = _PAPER_RACE_TIMES.get(name, (None, None))
+        times = paper_times.get(name, {})
+        solve, inference = times.get("solve_ms"), times.get("inference_ms")
         paper = "—" if solve is None else f"{solve} / {inference if inference else '—'}"
         lines.append(
             f"| `{name}` | {m['cost_mean']:.1f} ± {m['cost_std']:.1f} | "
@@ -260,6 +256,13 @@ def _sweep_over_seeds(name: str, root: Path) -> str:
                                "± std across the seeds (`results/" + name + "/`).")
 
 
+def _mean_std(stats: dict | None, spec: str) -> str:
+    """A ``{"mean", "std"}`` entry of a ``--seeds`` results file as ``mean ± std``."""
+    if not stats or stats.get("mean") is None:
+        return "—"
+    return f"{stats['mean']:{spec}} ± {stats['std']:{spec}}"
+
+
 def _over_seeds(system_name: str, root: Path) -> str:
     """``results/<system>-quick-seeds.json`` (``reproduce --seeds``): each predictor's test
     error, its controller's cost and its anticipation R², mean ± std across the seeds."""
@@ -274,21 +277,16 @@ def _over_seeds(system_name: str, root: Path) -> str:
     prediction, antic = results["prediction"], results.get("anticipation", {})
     names = list(dict.fromkeys([*prediction, *(n for k in tasks for n in results.get(k, {}))]))
 
-    def cell(stats: dict | None, spec: str) -> str:
-        if not stats or stats.get("mean") is None:
-            return "—"
-        return f"{stats['mean']:{spec}} ± {stats['std']:{spec}}"
-
     head = ["predictor / controller", "test error", *(f"{k} cost" for k in tasks)]
     if antic:
         head.append("R² horizontal force")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name in names:
-        row = [f"`{name}`", cell(prediction.get(name, {}).get("error_mean"), ".4g"),
-               *(cell(results.get(k, {}).get(name, {}).get("cost_mean"), ".0f")
+        row = [f"`{name}`", _mean_std(prediction.get(name, {}).get("error_mean"), ".4g"),
+               *(_mean_std(results.get(k, {}).get(name, {}).get("cost_mean"), ".0f")
                  for k in tasks)]
         if antic:
-            row.append(cell(antic.get(name, {}).get("r2_horizontal"), ".2f"))
+            row.append(_mean_std(antic.get(name, {}).get("r2_horizontal"), ".2f"))
         lines.append("| " + " | ".join(row) + " |")
     seeds = ", ".join(map(str, results["seeds"]))
     return "\n".join(lines) + (f"\n\nTraining seeds {seeds} on the data of seed "
@@ -307,11 +305,6 @@ def _race_over_seeds(root: Path) -> str:
     results = json.loads(path.read_text())
     race, prediction = results["mpc"], results["prediction"]
 
-    def cell(stats: dict | None, spec: str) -> str:
-        if not stats or stats.get("mean") is None:
-            return "—"
-        return f"{stats['mean']:{spec}} ± {stats['std']:{spec}}"
-
     columns = (("cost_mean", "total cost ℓ", ".0f"), ("safety_mean", "safety ℓ_s", ".0f"),
                ("track_exits_mean", "track exits", ".2f"), ("lap_time_mean", "lap time [s]",
                                                             ".2f"),
@@ -320,8 +313,9 @@ def _race_over_seeds(root: Path) -> str:
     lines = ["| controller | test error | " + " | ".join(c[1] for c in columns) + " |",
              "|---|---|" + "---|" * len(columns)]
     for name, row in race.items():
-        lines.append(f"| `{name}` | {cell(prediction.get(name, {}).get('error_mean'), '.4g')} "
-                     "| " + " | ".join(cell(row.get(k), spec) for k, _, spec in columns) + " |")
+        error = _mean_std(prediction.get(name, {}).get("error_mean"), ".4g")
+        lines.append(f"| `{name}` | {error} | " + " | ".join(
+            _mean_std(row.get(k), spec) for k, _, spec in columns) + " |")
     seeds = ", ".join(map(str, results["seeds"]))
     return "\n".join(lines) + (f"\n\nTraining seeds {seeds} on the data of seed "
                                f"{results['data_seed']}; each seed's mean over its race "

@@ -24,7 +24,7 @@ with ``held_out`` → controller → the task's summary and ``prediction`` → c
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from hypermpc._io import atomic_write_json, atomic_write_text
@@ -89,7 +89,7 @@ def merge_job(job: MergeJob) -> str:
     """Write the merged dataset and its split; returns the split file. The episodes keep
     their states and controls; extras and planned controls are dropped (the logs' extras
     are the plant's signals, not the original data's columns)."""
-    from hypermpc.data import Episode, load_dataset, save_dataset
+    from hypermpc.data import DatasetSchema, Episode, load_dataset, save_dataset
     from hypermpc.experiment.registry import get_system
     from hypermpc.experiment.splits import load_system_data
 
@@ -102,7 +102,7 @@ def merge_job(job: MergeJob) -> str:
         for e in load_dataset(folder, system.model).episodes:
             added.append(f"cl{k}_{e.id}")
             episodes.append(Episode(added[-1], e.t, e.states, e.controls))
-    schema = dataset.schema.__class__(
+    schema = DatasetSchema(
         model=dataset.schema.model, sample_time=dataset.schema.sample_time,
         states=dict(dataset.schema.states), controls=dict(dataset.schema.controls))
     out = Path(job.out_dir)
@@ -182,7 +182,7 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
     failed = {n: o.error for n, o in outcomes.items() if not o.ok}
     results = {"system": system.name, "preset": preset.name, "task": decl.name,
                "run": str(run), "data": str(original),
-               "settings": {**settings.__dict__, "episodes": episodes,
+               "settings": {**asdict(settings), "episodes": episodes,
                             "controllers": list(settings.controllers)},
                "rounds": [_round(r, settings, outcomes, run_of, original)
                           for r in range(settings.rounds + 1)],

@@ -59,6 +59,13 @@ TINY = tiny_preset(QUICK, history=10, horizon=20, stride_train=20, stride_val=40
 """For tests: a few short episodes, a short horizon, a handful of steps."""
 
 _L_R = (SINGLE_TRACK.parameter_index("l_r"),)
+_PAPER_RACE = {"const_s": {"solve_ms": 10.76}, "const_l": {"solve_ms": 10.53},
+               "hd_s": {"solve_ms": 13.42, "inference_ms": 1.56},
+               "hd_l": {"solve_ms": 10.65, "inference_ms": 1.48},
+               "res": {"solve_ms": 23.73},
+               "hyperpm": {"solve_ms": 10.61, "inference_ms": 1.85}}
+"""The paper's solve and inference times on the real car's laptop CPU, ms (means; its table
+"Comparison of MPC solve time, and parameter inference time")."""
 RACE = ClosedLoop(
     name="race", title="The race: 30 s runs from spread starts on two tracks",
     task=Race,
@@ -66,7 +73,7 @@ RACE = ClosedLoop(
               "tiny": RaceConfig(n_nodes=20, horizon_s=0.66, episode_s=0.6, n_episodes=2)},
     controllers=("const_s", "const_l", "hd_s", "hd_l", "res", "hyperpm", "hyperpm_eac",
                  "oracle"),
-    oracles=(Oracle("oracle", "const_l"),), describe=race_description,
+    oracles=(Oracle("oracle", "const_l"),), describe=race_description, paper=_PAPER_RACE,
     options=(Option("--nodes", "MPC shooting intervals.", "n_nodes", int, 2),
              Option("--seconds", "Episode length, s.", "episode_s", float, 0.1),
              Option("--track", "A TUM-format track file (or a lab track's name) to race on "
