@@ -235,7 +235,8 @@ def _section(system_name: str, key: str, root: Path) -> str:
 
 def _sweep_over_seeds(name: str, root: Path) -> str:
     """``results/<name>/seed_*/sweep.json`` (one ``hypermpc sweep`` per training seed): the
-    validation and test error of each value, mean ± std across the seeds."""
+    validation and test error of each value, mean ± std across the seeds, and the R² of
+    each anticipation group where the sweep scored one."""
     import numpy as np
 
     files = sorted((root / "results" / name).glob("seed_*/sweep.json"))
@@ -243,14 +244,22 @@ def _sweep_over_seeds(name: str, root: Path) -> str:
         raise RenderError(f"results/{name}/seed_*/sweep.json are missing")
     sweeps = [json.loads(f.read_text()) for f in files]
     field = sweeps[0]["field"]
-    lines = [f"| `{field}` | validation error | test error | test windows |", "|---|---|---|---|"]
-    for value in sweeps[0]["values"]:
-        run = f"{field}={value:g}" if isinstance(value, float) else f"{field}={value}"
+    runs = [f"{field}={v:g}" if isinstance(v, float) else f"{field}={v}"
+            for v in sweeps[0]["values"]]
+    scored = [r for s in sweeps for r in s["runs"].values() if "anticipation" in r["test"]]
+    groups = [k[3:] for k in scored[0]["test"]["anticipation"]
+              if k.startswith("r2_") and not k.endswith("_by_step")] if scored else []
+    lines = [f"| `{field}` | validation error | test error | test windows |"
+             + "".join(f" R² {g} |" for g in groups), "|---|---|---|---|" + "---|" * len(groups)]
+    for value, run in zip(sweeps[0]["values"], runs, strict=True):
         rows = [s["runs"][run] for s in sweeps if run in s["runs"]]
         val = np.array([r["best_val_error"] for r in rows])
         test = np.array([r["test"]["error_mean"] for r in rows])
+        r2 = [np.array([r["test"].get("anticipation", {}).get(f"r2_{g}", np.nan)
+                        for r in rows]) for g in groups]
         lines.append(f"| {value} | {val.mean():.4g} ± {val.std():.2g} | {test.mean():.4g} ± "
-                     f"{test.std():.2g} | {rows[0]['test']['n_windows']} |")
+                     f"{test.std():.2g} | {rows[0]['test']['n_windows']} |"
+                     + "".join(f" {x.mean():.2f} ± {x.std():.2f} |" for x in r2))
     seeds = ", ".join(str(s["seed"]) for s in sweeps)
     return "\n".join(lines) + (f"\n\n`{sweeps[0]['predictor']}`, training seeds {seeds}; mean "
                                "± std across the seeds (`results/" + name + "/`).")

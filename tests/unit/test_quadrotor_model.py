@@ -234,3 +234,30 @@ def test_hyperpm_on_the_observer_moves_the_forces_away_from_the_present_estimate
     assert_close(points[:, 7:] - present, deviation, rtol=1e-9, atol=1e-9)
     assert_close(points[-1, 7:], present, rtol=1e-9, atol=1e-12)  # the last point stays there
     assert_close(points[:, :7], np.tile(predictor.theta_const[:7], (4, 1)), rtol=0)
+
+
+def test_history_rates_are_the_increments_scaled_by_their_rms_and_survive_the_config():
+    from hypermpc.training.run_config import NormaliserConfig
+
+    rng = np.random.default_rng(3)
+    states = rng.normal(size=(6, 25, QUADROTOR.nx)) * 5.0
+    controls = rng.uniform(0, 13, (6, 25, QUADROTOR.nu))
+    plain = _normaliser(QUADROTOR)
+    norm = HistoryNormaliser.fit(QUADROTOR, states, controls, rates=True)
+    chosen = [i for i, v in enumerate(QUADROTOR.states) if v.feature and not v.angle]
+    assert norm.rate_index == tuple(chosen) and len(chosen) == 10  # quaternion, v, ω
+    steps = np.diff(states[..., chosen], axis=-2)
+    rms = np.sqrt(np.mean(steps.reshape(-1, len(chosen)) ** 2, axis=0))
+    assert_close(norm.rate_scale.value, rms, rtol=1e-5)
+    features = np.asarray(norm(states[0], controls[0]))
+    assert features.shape == (25, norm.n_features) == (25, plain.n_features + len(chosen))
+    base = plain.n_features - QUADROTOR.nu  # the scaled states, then the rates, then controls
+    assert_close(features[0, base:base + len(chosen)], np.zeros(len(chosen)), atol=0)
+    assert_close(features[1:, base:base + len(chosen)], steps[0] / rms, rtol=1e-5, atol=1e-6)
+    # without rates the features are the plain ones, and the config rebuilds either exactly
+    assert_close(np.asarray(HistoryNormaliser.fit(QUADROTOR, states, controls)(
+        states[0], controls[0])), np.delete(features, np.s_[base:base + len(chosen)], axis=1),
+        rtol=1e-6)
+    rebuilt = NormaliserConfig.of(norm).build()
+    assert_close(np.asarray(rebuilt(states[0], controls[0])), features, rtol=0)
+    assert NormaliserConfig.of(plain).build().rate_scale is None

@@ -19,3 +19,35 @@ def test_the_history_length_is_a_window_setting_of_the_preset():
         with_window(preset, {"history": 1})
     with pytest.raises(ValueError, match="history"):  # the message lists it among the choices
         with_override(spec, train, "histroy", 50)
+
+
+def test_history_rates_is_a_setting_of_the_predictor():
+    preset = DRONE_SYSTEM.preset("quick")
+    spec, train = preset.spec("hyperpm"), preset.train_config("hyperpm")
+    assert spec.history_rates is False
+    assert parse_values(spec, train, "history_rates", "false,true") == [False, True]
+    assert with_override(spec, train, "history_rates", True)[0].history_rates is True
+
+
+def test_a_sweep_scores_each_run_with_the_systems_anticipation_section_as_the_predictor():
+    from types import SimpleNamespace
+
+    from hypermpc.experiment.sweep import _anticipation
+
+    seen = []
+
+    def compute(ctx):  # a stand-in section: scores a run by its name and its sample time
+        (name, evaluation), = ctx.evaluations.items()
+        seen.append((name, ctx.dataset.schema.sample_time))
+        return {name: {"r2_horizontal": evaluation["score"], "_figure": 0},
+                "truth_held": {"r2_horizontal": -2.0}}
+
+    section = SimpleNamespace(key="anticipation", compute=compute)
+    system = SimpleNamespace(sections=(SimpleNamespace(key="other"), section))
+    config = SimpleNamespace(sample_time=0.01)
+    rows = _anticipation(system, "hyperpm", [{"score": 0.1, "config": config},
+                                             {"score": 0.6, "config": config}])
+    assert rows == [{"r2_horizontal": 0.1, "truth_held": {"r2_horizontal": -2.0}},
+                    {"r2_horizontal": 0.6, "truth_held": {"r2_horizontal": -2.0}}]
+    assert seen == [("hyperpm", 0.01)] * 2
+    assert _anticipation(SimpleNamespace(sections=()), "hyperpm", [{}]) is None

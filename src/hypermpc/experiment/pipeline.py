@@ -210,7 +210,8 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
     val = split_windows(dataset, split["val"], preset, "val", extras=False)
     model = system.model
     start = None if weights_from is None else _weights_start(weights_from, spec, model)
-    normaliser = (HistoryNormaliser.fit(model, train.history_states, train.history_controls)
+    normaliser = (HistoryNormaliser.fit(model, train.history_states, train.history_controls,
+                                        rates=spec.history_rates)
                   if start is None else start[1].normaliser.build())
     theta_init = (np.asarray(start[1].theta_init) if start is not None else
                   _theta_init(init_run, model) if spec.init_from else None)

@@ -5,7 +5,9 @@ The setting is a field of the predictor's specification (``n_reg``, ``batch_size
 architecture (``sigma_robust``, ``gru_size``, ``n_control_points``, ``delta_max``, ...) or of
 its optimisation (``lr``, ``weight_decay``, ``clip``, ``epochs``). Each value's run is an
 ordinary run directory (``OUT/runs/<field>=<value>``; its configuration records the value),
-so ``evaluate``, ``control`` and ``--reuse-runs`` work on it as on any other.
+so ``evaluate``, ``control`` and ``--reuse-runs`` work on it as on any other. A system
+with an anticipation section (its simulator knows what the parameters should have been)
+has each run's predicted parameters scored against that truth too.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 from hypermpc._env import environment
 from hypermpc._io import FolderLock, atomic_write_json, atomic_write_text
@@ -129,6 +132,9 @@ def sweep(system: System, predictor: str, field: str, values: list, out: str | P
             # rows in the order given (their names depend on how many runs share a predictor)
             rows = dict(zip([_run_name(field, v) for v in trained], prediction_section(
                 {n: r["metrics"] for n, r in evaluations.items()}).values(), strict=True))
+            scored = _anticipation(system, predictor, evaluations.values())
+            rows = {name: {**row, **({} if scored is None else {"anticipation": a})}
+                    for (name, row), a in zip(rows.items(), scored or rows, strict=True)}
         payload = {
             "system": system.name, "preset": preset.name, "predictor": predictor,
             "field": field, "values": values, "seed": seed, "data": str(data),
@@ -146,6 +152,26 @@ def sweep(system: System, predictor: str, field: str, values: list, out: str | P
         atomic_write_text(out / "sweep.md", render_sweep(system, payload))
     log(f"wrote {out / 'sweep.json'} and {out / 'sweep.md'}")
     return payload
+
+
+def _anticipation(system: System, predictor: str, evaluations) -> list[dict] | None:
+    """Each run's row of the system's anticipation section (None without one), scored as
+    ``predictor``, with the section's ``truth_held`` row beside it for reference."""
+    section = next((s for s in system.sections if s.key == "anticipation"), None)
+    if section is None:
+        return None
+    scored = []
+    for evaluation in evaluations:
+        # what the section reads of an experiment: the system, the data's sample time and
+        # the evaluation, under the predictor's own name
+        schema = SimpleNamespace(sample_time=evaluation["config"].sample_time)
+        computed = section.compute(SimpleNamespace(
+            system=system, dataset=SimpleNamespace(schema=schema),
+            evaluations={predictor: evaluation})) or {}
+        row = {k: v for k, v in computed.get(predictor, {}).items() if not k.startswith("_")}
+        scored.append(row | ({"truth_held": computed["truth_held"]}
+                             if "truth_held" in computed else {}))
+    return scored
 
 
 def render_sweep(system: System, payload: dict) -> str:

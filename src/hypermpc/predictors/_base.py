@@ -87,36 +87,63 @@ class HistoryNormaliser(eqx.Module):
     Angles become ``(sin, cos)``; other states and controls are divided by a per-channel
     scale (the maximum |value| of the training set, stored with the checkpoint); states
     whose ``Variable.feature`` is False are left out.
+
+    With rates (``rate_index``, ``rate_scale``), the sample-to-sample increments of those
+    states follow as further channels, each divided by its RMS over the training histories
+    (the first row's increment is zero). A state scaled by its range hides its changes: a
+    drone's velocity changes by a few hundredths of a m/s per sample under a rope's pull, a
+    thousandth of its range, while the increment, scaled by its own size, is of order one.
     """
 
     angle_mask: tuple[bool, ...] = eqx.field(static=True)
     state_scale: Frozen
     control_scale: Frozen
     feature_mask: tuple[bool, ...] = eqx.field(static=True, default=())
+    rate_index: tuple[int, ...] = eqx.field(static=True, default=())
+    rate_scale: Frozen | None = None
 
-    def __init__(self, angle_mask, state_scale, control_scale, feature_mask=None):
+    def __init__(self, angle_mask, state_scale, control_scale, feature_mask=None,
+                 rate_index=(), rate_scale=None):
         self.angle_mask = tuple(bool(a) for a in angle_mask)
         self.state_scale = Frozen(np.asarray(state_scale, dtype=np.float32))
         self.control_scale = Frozen(np.asarray(control_scale, dtype=np.float32))
         self.feature_mask = (tuple(True for _ in self.angle_mask) if feature_mask is None
                              else tuple(bool(f) for f in feature_mask))
+        self.rate_index = tuple(int(i) for i in rate_index)
+        if self.rate_index and (rate_scale is None or len(rate_scale) != len(self.rate_index)):
+            raise ValueError(f"rate_scale needs one scale per rate state {self.rate_index}, "
+                             f"got {rate_scale}")
+        self.rate_scale = (Frozen(np.asarray(rate_scale, dtype=np.float32))
+                           if self.rate_index else None)
 
     @classmethod
-    def fit(cls, model: DynamicsModel, states: np.ndarray, controls: np.ndarray
-            ) -> HistoryNormaliser:
-        """Scales from training data: ``states [..., nx]``, ``controls [..., nu]``."""
-        s = np.abs(np.asarray(states)).reshape(-1, model.nx).max(axis=0)
+    def fit(cls, model: DynamicsModel, states: np.ndarray, controls: np.ndarray, *,
+            rates: bool = False) -> HistoryNormaliser:
+        """Scales from training data: ``states [..., T, nx]``, ``controls [..., nu]``.
+
+        ``rates``: add the increments of every non-angle state that is a feature."""
+        states = np.asarray(states)
+        s = np.abs(states).reshape(-1, model.nx).max(axis=0)
         c = np.abs(np.asarray(controls)).reshape(-1, model.nu).max(axis=0)
         angle = np.array([v.angle for v in model.states])
         s = np.where(angle, 1.0, s)
+        index, scale = (), None
+        if rates:
+            index = tuple(i for i, v in enumerate(model.states) if v.feature and not v.angle)
+            if states.ndim < 3 or states.shape[-2] < 2:
+                raise ValueError("rates need histories of at least 2 samples "
+                                 f"(states [..., T, nx]), got shape {states.shape}")
+            steps = np.diff(states[..., list(index)], axis=-2).reshape(-1, len(index))
+            rms = np.sqrt(np.mean(steps.astype(np.float64) ** 2, axis=0))
+            scale = np.where(rms > 0, rms, 1.0)
         return cls(angle, np.where(s > 0, s, 1.0), np.where(c > 0, c, 1.0),
-                   [v.feature for v in model.states])
+                   [v.feature for v in model.states], index, scale)
 
     @property
     def n_features(self) -> int:
         states = sum(2 if a else 1 for a, f in zip(self.angle_mask, self.feature_mask,
                                                    strict=True) if f)
-        return states + self.control_scale.value.shape[0]
+        return states + len(self.rate_index) + self.control_scale.value.shape[0]
 
     def __call__(self, states: jax.Array, controls: jax.Array) -> jax.Array:
         """``states [T, nx]``, ``controls [T, nu]`` -> features ``[T, n_features]``."""
@@ -129,8 +156,12 @@ class HistoryNormaliser(eqx.Module):
                 feats += [jnp.sin(states[:, i]), jnp.cos(states[:, i])]
             else:
                 feats.append(states[:, i] / scale[i])
-        cols = jnp.stack(feats, axis=-1)
-        return jnp.concatenate([cols, controls / self.control_scale.value], axis=-1)
+        cols = [jnp.stack(feats, axis=-1)]
+        if self.rate_index:
+            chosen = states[:, list(self.rate_index)]
+            steps = jnp.concatenate([jnp.zeros_like(chosen[:1]), jnp.diff(chosen, axis=0)])
+            cols.append(steps / self.rate_scale.value)
+        return jnp.concatenate([*cols, controls / self.control_scale.value], axis=-1)
 
     def scale_controls(self, controls: jax.Array) -> jax.Array:
         return controls / self.control_scale.value

@@ -119,6 +119,9 @@ class PredictorSpec:
             of the residual model (this network layout) whose trained weights come from
             ``init_from`` (a ``res`` run), the network frozen — the drone's
             ``hyperpm_res``/``hd_l_res``. None: the analytic model itself.
+        history_rates: the networks also read the sample-to-sample increments of the
+            history's non-angle states, each scaled by its own size
+            (:class:`~hypermpc.predictors.HistoryNormaliser`).
     """
 
     name: str
@@ -129,6 +132,7 @@ class PredictorSpec:
     init_from: str | None = "const_l"
     extra: dict[str, Any] = field(default_factory=dict)
     residual: ResidualConfig | None = None
+    history_rates: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in ("single", "long"):

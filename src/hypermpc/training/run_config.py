@@ -46,17 +46,21 @@ class NormaliserConfig:
     state_scale: tuple[float, ...]
     control_scale: tuple[float, ...]
     feature_mask: tuple[bool, ...] | None = None
+    rate_index: tuple[int, ...] = ()
+    rate_scale: tuple[float, ...] | None = None
 
     @classmethod
     def of(cls, normaliser: HistoryNormaliser) -> NormaliserConfig:
+        rates = normaliser.rate_scale
         return cls(tuple(normaliser.angle_mask),
                    tuple(np.asarray(normaliser.state_scale.value).tolist()),
                    tuple(np.asarray(normaliser.control_scale.value).tolist()),
-                   tuple(normaliser.feature_mask))
+                   tuple(normaliser.feature_mask), tuple(normaliser.rate_index),
+                   None if rates is None else tuple(np.asarray(rates.value).tolist()))
 
     def build(self) -> HistoryNormaliser:
         return HistoryNormaliser(self.angle_mask, self.state_scale, self.control_scale,
-                                 self.feature_mask)
+                                 self.feature_mask, self.rate_index, self.rate_scale)
 
 
 @dataclass(frozen=True)
