@@ -374,7 +374,8 @@ def record_control(root: Path, name: str, folder: Path, command: str,
                    checkout: Path | None = None, wall_s: float | None = None) -> Path:
     """``folder/seed_S/CONTROLLER/control.json`` (``hypermpc control`` per training seed and
     controller) -> ``results/<name>.json``: each controller's episode costs per seed, with
-    the provenance."""
+    the provenance. The folder's name is the controller's label (two runs of one predictor,
+    e.g. trained with different budgets, are two controllers)."""
     checkout = root if checkout is None else checkout
     files = sorted(folder.glob("seed_*/*/control.json"))
     if not files:
@@ -386,7 +387,7 @@ def record_control(root: Path, name: str, folder: Path, command: str,
         system, task, settings = c["system"], c["task"], c["settings"]
         seed = f.parent.parent.name.removeprefix("seed_")
         summary = c["mpc"][c["controller"]]
-        controllers.setdefault(c["controller"], {})[seed] = {
+        controllers.setdefault(f.parent.name, {})[seed] = {
             "cost_mean": summary["cost_mean"], "success_rate": summary["success_rate"],
             "solver_failure_rate": summary["solver_failure_rate"],
             "n_episodes": summary["n_episodes"],

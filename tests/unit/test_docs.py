@@ -93,10 +93,13 @@ def _commits() -> list[str]:
 def test_closed_loop_runs_over_seeds_are_recorded_and_rendered(tmp_path):
     tool = _tool()
     runs = tmp_path / "runs"
-    for seed, costs in (("0", {"const_l": [4.0, 6.0], "hyperpm": [1.0, 3.0]}),
-                        ("1", {"const_l": [8.0, 8.0], "hyperpm": [2.0, 2.0]})):
-        for name, episode_costs in costs.items():
-            folder = runs / f"seed_{seed}" / name
+    for seed, costs in (("0", {"const_l": [4.0, 6.0], "hyperpm": [1.0, 3.0],
+                               "hyperpm_long": [1.0, 1.0]}),
+                        ("1", {"const_l": [8.0, 8.0], "hyperpm": [2.0, 2.0],
+                               "hyperpm_long": [1.0, 1.0]})):
+        for label, episode_costs in costs.items():
+            name = label.removesuffix("_long")  # the folder names the controller
+            folder = runs / f"seed_{seed}" / label
             folder.mkdir(parents=True)
             summary = {"cost_mean": sum(episode_costs) / 2, "success_rate": 1.0,
                        "solver_failure_rate": 0.5 if name == "hyperpm" else 0.0,
@@ -113,4 +116,5 @@ def test_closed_loop_runs_over_seeds_are_recorded_and_rendered(tmp_path):
     # hyperpm: seed means 2 and 2 -> 2 ± 0; relative to const_l 2/5 and 2/8 -> 0.325 ± 0.075
     assert "| `hyperpm` | 2 ± 0 | 0.325 ± 0.075 | 100 % | 50 % |" in table, table
     assert "| `const_l` | 6 ± 2 | 1.000 ± 0.000 |" in table, table  # 6.5 ± 1.5
+    assert "| `hyperpm_long` | 1 ± 0 |" in table, table  # a second run of one predictor
     assert "2 test paths of 1 s per controller and training seed (0, 1)" in table
