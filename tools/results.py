@@ -261,8 +261,22 @@ def _sweep_over_seeds(name: str, root: Path) -> str:
                      f"{test.std():.2g} | {rows[0]['test']['n_windows']} |"
                      + "".join(f" {x.mean():.2f} ± {x.std():.2f} |" for x in r2))
     seeds = ", ".join(str(s["seed"]) for s in sweeps)
-    return "\n".join(lines) + (f"\n\n`{sweeps[0]['predictor']}`, training seeds {seeds}; mean "
-                               "± std across the seeds (`results/" + name + "/`).")
+    lines.append(f"\n`{sweeps[0]['predictor']}`, training seeds {seeds}; mean ± std across "
+                 "the seeds (`results/" + name + "/`).")
+    for value, run in zip(sweeps[0]["values"], runs, strict=True):
+        paired = [s["runs"][run]["test"]["paired"] for s in sweeps
+                  if "paired" in (s["runs"].get(run, {}).get("test") or {})]
+        if not paired:
+            continue
+        against = paired[0]["against"].split("=", 1)[1]
+        lines += ["", f"| test windows (`{field}` = {value} against {against}) | windows | "
+                  "mean error ratio | windows with the lower error |", "|---|---|---|---|"]
+        for label in (k for k in paired[0] if k != "against"):
+            ratio = np.array([p[label]["error_ratio"] or np.nan for p in paired])
+            won = np.array([p[label]["win_rate"] or np.nan for p in paired])
+            lines.append(f"| {label} | {paired[0][label]['windows']} | {ratio.mean():.3f} ± "
+                         f"{ratio.std():.3f} | {100 * won.mean():.0f} ± {100 * won.std():.0f} % |")
+    return "\n".join(lines)
 
 
 def _mean_std(stats: dict | None, spec: str) -> str:

@@ -51,3 +51,26 @@ def test_a_sweep_scores_each_run_with_the_systems_anticipation_section_as_the_pr
                     {"r2_horizontal": 0.6, "truth_held": {"r2_horizontal": -2.0}}]
     assert seen == [("hyperpm", 0.01)] * 2
     assert _anticipation(SimpleNamespace(sections=()), "hyperpm", [{}]) is None
+
+
+def test_a_sweep_compares_each_value_with_the_first_window_by_window_in_each_class():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from hypermpc.experiment import WindowClass
+    from hypermpc.experiment.sweep import _paired_by_class
+
+    windows = SimpleNamespace(episode=np.zeros(4, int), start=np.arange(4),
+                              flag=np.array([True, True, False, False]))
+    system = SimpleNamespace(window_classes=(WindowClass("flagged", lambda w: w.flag),))
+    first = {"windows": windows, "errors": np.array([1.0, 1.0, 2.0, 2.0])}
+    better = {"windows": windows, "errors": np.array([0.5, 2.0, 1.0, 1.0])}
+    other = {"windows": SimpleNamespace(episode=np.zeros(3, int), start=np.arange(3)),
+             "errors": np.ones(3)}  # other windows (e.g. a longer history): not compared
+    out = _paired_by_class(system, ["a=1", "a=2", "a=3"], [first, better, other])
+    assert list(out) == ["a=2"] and out["a=2"]["against"] == "a=1"
+    assert out["a=2"]["flagged"] == {"windows": 2, "error_ratio": 1.25, "win_rate": 0.5}
+    assert out["a=2"]["all"] == {"windows": 4, "error_ratio": 4.5 / 6, "win_rate": 0.75}
+    assert _paired_by_class(SimpleNamespace(window_classes=()), ["a=1", "a=2"],
+                            [first, better]) == {}

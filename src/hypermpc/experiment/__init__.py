@@ -38,6 +38,7 @@ from hypermpc.experiment.system import (
     Section,
     Study,
     System,
+    WindowClass,
 )
 
 __all__ = ["Check", "evaluate_checks", "render_checks", "get_system", "register_system",
@@ -46,4 +47,4 @@ __all__ = ["Check", "evaluate_checks", "render_checks", "get_system", "register_
            "PAPER_PREDICTORS", "PaperPredictors", "TINY_TRAIN", "tiny_preset", "Section",
            "Study", "System", "reproduce", "Anticipation", "anticipation_section",
            "BaseComparison", "Change", "RelativeCost", "comparison_section",
-           "relative_cost_section", "pick_windows"]
+           "relative_cost_section", "pick_windows", "WindowClass"]

@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
+
 from hypermpc._env import environment
 from hypermpc._io import FolderLock, atomic_write_json, atomic_write_text
 from hypermpc.errors import ConfigError
@@ -135,6 +137,9 @@ def sweep(system: System, predictor: str, field: str, values: list, out: str | P
             scored = _anticipation(system, predictor, evaluations.values())
             rows = {name: {**row, **({} if scored is None else {"anticipation": a})}
                     for (name, row), a in zip(rows.items(), scored or rows, strict=True)}
+            for name, paired in _paired_by_class(system, list(rows),
+                                                 list(evaluations.values())).items():
+                rows[name]["paired"] = paired
         payload = {
             "system": system.name, "preset": preset.name, "predictor": predictor,
             "field": field, "values": values, "seed": seed, "data": str(data),
@@ -172,6 +177,34 @@ def _anticipation(system: System, predictor: str, evaluations) -> list[dict] | N
         scored.append(row | ({"truth_held": computed["truth_held"]}
                              if "truth_held" in computed else {}))
     return scored
+
+
+def _paired_by_class(system: System, names: list[str], evaluations: list[dict]
+                     ) -> dict[str, dict]:
+    """Each run after the first against the first, window by window, in every window class
+    of the system and over all windows: the windows, the ratio of the mean errors and the
+    fraction of windows where this run's error is the lower. Only runs on the same windows
+    are compared (a history sweep cuts other windows)."""
+    if not system.window_classes or len(evaluations) < 2:
+        return {}
+    first = evaluations[0]
+    windows = first["windows"]
+    masks = {"all": np.ones(len(windows.start), bool)} | {
+        c.name: np.asarray(c.select(windows), bool) for c in system.window_classes}
+    out = {}
+    for name, evaluation in zip(names[1:], evaluations[1:], strict=True):
+        other = evaluation["windows"]
+        if not (np.array_equal(other.episode, windows.episode)
+                and np.array_equal(other.start, windows.start)):
+            continue
+        errors, reference = np.asarray(evaluation["errors"]), np.asarray(first["errors"])
+        out[name] = {"against": names[0], **{
+            label: {"windows": int(m.sum()),
+                    "error_ratio": (float(errors[m].mean() / reference[m].mean())
+                                    if m.any() else None),
+                    "win_rate": float((errors[m] < reference[m]).mean()) if m.any() else None}
+            for label, m in masks.items()}}
+    return out
 
 
 def render_sweep(system: System, payload: dict) -> str:

@@ -28,7 +28,7 @@ from hypermpc.predictors import PAPER_REFERENCE, PREDICTOR_NAMES
 __all__ = ["with_override", "with_window", "sweep_fields", "TRAIN_FIELDS", "WINDOW_FIELDS",
            "Preset", "Option", "DataSource",
            "Oracle", "ClosedLoopFigure", "ClosedLoop", "ParameterFigure", "PredictionFigures",
-           "Section", "Study", "System", "ChoiceError"]
+           "Section", "Study", "System", "WindowClass", "ChoiceError"]
 
 
 @dataclass(frozen=True)
@@ -262,6 +262,20 @@ class Section:
 
 
 @dataclass(frozen=True)
+class WindowClass:
+    """A class of test windows the paired comparisons are also made in, e.g. those where
+    the planned torque reverses and the pendulum's gears part.
+
+    Attributes:
+        name: its label in results and tables.
+        select: ``windows -> [N] bool``, from the windows' data only (never a model's error).
+    """
+
+    name: str
+    select: Callable[[Any], Any]
+
+
+@dataclass(frozen=True)
 class Study:
     """A study beyond the main experiment (``hypermpc study SYSTEM NAME``), e.g. a sweep.
 
@@ -309,6 +323,8 @@ class System:
         figures: ``context -> [Path]`` the system's own figures, after those.
         docs: the file in the repository that explains decisions and differences.
         studies: studies beyond the main experiment (``hypermpc study``).
+        window_classes: classes of test windows in which a sweep also compares each value's
+            errors with its first value's, window by window (:class:`WindowClass`).
         source: the reference the system was loaded from (a user's system), else None.
     """
 
@@ -331,6 +347,7 @@ class System:
     figures: Callable[[Any], list[Path]] | None = None
     docs: str | None = None
     studies: tuple[Study, ...] = ()
+    window_classes: tuple[WindowClass, ...] = ()
     source: str | None = None
 
     def __post_init__(self) -> None:

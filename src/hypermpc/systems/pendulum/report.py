@@ -6,10 +6,38 @@ from __future__ import annotations
 
 import numpy as np
 
-from hypermpc.experiment import ParameterFigure, PredictionFigures, Section, pick_windows
+from hypermpc.experiment import (
+    ParameterFigure,
+    PredictionFigures,
+    Section,
+    WindowClass,
+    pick_windows,
+)
 from hypermpc.models import PENDULUM
 
-__all__ = ["GEAR_RATIO", "FIGURES"]
+__all__ = ["GEAR_RATIO", "FIGURES", "WINDOW_CLASSES"]
+
+
+def _torque_reverses(w) -> np.ndarray:
+    """The planned torque changes sign within the horizon, counting only torques above a
+    tenth of the largest in these windows (the gears cross their play when it does)."""
+    u = w.controls[..., 0]
+    strong = np.abs(u) > 0.1 * np.abs(u).max()
+    return ((u > 0) & strong).any(axis=1) & ((u < 0) & strong).any(axis=1)
+
+
+def _engaged(w) -> np.ndarray:
+    """The gears touch over the whole horizon (the simulator's contact signal)."""
+    contact = w.extras.get("contact")
+    return np.zeros(len(w.start), bool) if contact is None else contact.min(axis=1) > 0.5
+
+
+WINDOW_CLASSES = (
+    WindowClass("planned torque reverses", _torque_reverses),
+    WindowClass("no torque reversal", lambda w: ~_torque_reverses(w)),
+    WindowClass("gears engaged throughout", _engaged))
+"""Where the planned controls should matter (a torque reversal parts the gears) and where
+they should not."""
 
 
 def _gear_ratio(ctx) -> dict | None:

@@ -128,4 +128,4 @@ PENDULUM_SYSTEM = System(
             Check("hyperpm", "<", 1.0, "hd_l", paper=0.714)),
     tasks=(SWINGUP,),
     sections=(report.GEAR_RATIO,), prediction_figures=report.FIGURES,
-    proposed="hyperpm", docs="docs/pendulum.md")
+    proposed="hyperpm", docs="docs/pendulum.md", window_classes=report.WINDOW_CLASSES)
