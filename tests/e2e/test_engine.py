@@ -115,6 +115,7 @@ def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbe
     logged = [i for i in split["train"] if i.startswith("cl0_")]
     assert len(logged) == 2 and not any(i.startswith("cl") for i in split["test"])
     assert "| 1 |" in (rounds / "report.md").read_text()
+    assert (rounds / "cost_by_round.png").stat().st_size > 10_000  # the figure is drawn
     # run again (as after an interruption): the fine-tuned runs are kept, the numbers agree
     again = improve()
 

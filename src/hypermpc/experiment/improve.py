@@ -18,7 +18,8 @@ Everything runs as jobs of the engine's pool; completed fine-tuning runs are reu
 interrupted ``improve`` run again resumes where it stopped (the closed loops are
 deterministic and run again). Results: ``improve.json`` (``rounds``: one entry per round
 with ``held_out`` → controller → the task's summary and ``prediction`` → controller →
-``error_mean``) and ``report.md``.
+``error_mean``), ``report.md`` and ``cost_by_round.png`` (the held-out cost and success
+against the round).
 """
 
 from __future__ import annotations
@@ -188,6 +189,10 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
                           for r in range(settings.rounds + 1)],
                "failed_jobs": failed, "timing": {"total_s": time.perf_counter() - t0}}
     atomic_write_json(out / "improve.json", results)
+    from hypermpc.evaluation.figures import plot_cost_by_round
+
+    plot_cost_by_round(out / "cost_by_round.png", results["rounds"], settings.controllers,
+                       title=f"{system.name}, task {decl.name!r}: held-out cost by round")
     atomic_write_text(out / "report.md", render_improve(results))
     return results
 
@@ -237,7 +242,8 @@ def render_improve(results: dict) -> str:
     if results["failed_jobs"]:
         lines += ["", "Failed jobs: " + "; ".join(f"`{n}`: {e}"
                                                   for n, e in results["failed_jobs"].items())]
-    lines += ["", f"Total {results['timing']['total_s']:.0f} s. Raw numbers: `improve.json`.",
+    lines += ["", "![held-out cost by round](cost_by_round.png)", "",
+              f"Total {results['timing']['total_s']:.0f} s. Raw numbers: `improve.json`.",
               ""]
     return "\n".join(lines)
 
