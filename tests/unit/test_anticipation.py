@@ -60,3 +60,41 @@ def test_windows_with_an_unknown_truth_are_left_out():
 def test_shapes_must_agree():
     with pytest.raises(ValueError, match="must both be"):
         horizon_fit(np.zeros((2, 3, 1)), np.zeros((2, 4, 1)))
+
+
+def test_the_section_scores_each_predictor_also_against_its_own_models_need():
+    from types import SimpleNamespace
+
+    from hypermpc.experiment import Anticipation, anticipation_section
+    from hypermpc.models import QUADROTOR
+
+    swing = _swing(windows=30, horizon=20)
+    windows = SimpleNamespace(states=np.zeros((30, 20, QUADROTOR.nx)))
+
+    def as_theta(force):
+        out = np.full(force.shape[:2] + (QUADROTOR.n_params,), np.nan)
+        out[..., 7:9] = force
+        return out
+
+    def model_truth(w, dt, theta_const):  # the model's need shifts with its θ_const
+        return as_theta(swing + theta_const[7])
+
+    section = anticipation_section(Anticipation(
+        truth=lambda w, dt: as_theta(-swing), groups=(("horizontal", ("fx", "fy")),),
+        model_truth=model_truth))
+    theta_const = np.zeros(QUADROTOR.n_params)
+    theta_const[7] = 2.0
+    predicted = np.repeat(as_theta(swing + 2.0), 2, axis=1)[:, :39]  # θ at half steps
+    predicted[..., :7] = predicted[..., 9] = 0.0
+    ctx = SimpleNamespace(system=SimpleNamespace(model=QUADROTOR),
+                          dataset=SimpleNamespace(schema=SimpleNamespace(sample_time=0.04)),
+                          evaluations={"hyperpm": {
+                              "windows": windows, "theta_half": predicted,
+                              "predictor": SimpleNamespace(theta_const=theta_const)}})
+    rows = section.compute(ctx)
+    assert rows["hyperpm"]["r2_horizontal_model"] == 1.0  # exactly its model's need
+    assert rows["hyperpm"]["r2_horizontal"] < -1  # the opposite of the simulator's truth
+    held = rows["truth_held"]
+    assert held["r2_horizontal_by_step"][0] == held["r2_horizontal_model_by_step"][0] == 1.0
+    table = "\n".join(section.render(rows, {}))
+    assert "R² horizontal, the model's need" in table and "| `hyperpm` |" in table

@@ -39,12 +39,19 @@ class Anticipation:
         predictors: the predictors scored (default: every evaluated one); a predictor whose
             parameters mean something else (e.g. forces on top of a network's) is left out.
         note: a sentence under the table (what the truth is).
+        model_truth: ``(windows, sample_time, θ_const) -> [W, H, P]`` what the predictor's own
+            model, with its θ_const, needs on the measured trajectory (e.g. the force that
+            makes its acceleration the measured one). The simulator's truth names the
+            physical cause but not the model's other mismatches (a fitted drag, a thrust
+            coefficient), which the predicted parameters also correct; each group is scored
+            against it too, as ``<group>_model``.
     """
 
     truth: Callable[[Windows, float], np.ndarray]
     groups: tuple[tuple[str, tuple[str, ...]], ...]
     predictors: tuple[str, ...] | None = None
     note: str = ""
+    model_truth: Callable[[Windows, float, np.ndarray], np.ndarray] | None = None
 
 
 def _theta_at_samples(theta_half: np.ndarray, horizon: int) -> np.ndarray:
@@ -54,9 +61,10 @@ def _theta_at_samples(theta_half: np.ndarray, horizon: int) -> np.ndarray:
     return theta_half[:, ::2][:, :horizon]
 
 
-def _scores(theta: np.ndarray, truth: np.ndarray, groups, model) -> dict:
+def _scores(theta: np.ndarray, truth: np.ndarray, groups, model, suffix: str = "") -> dict:
     row = {}
     for group, names in groups:
+        group = group + suffix
         idx = [model.parameter_index(n) for n in names]
         fit = horizon_fit(theta[..., idx], truth[..., idx])
         row.update({f"r2_{group}": fit["r2"], f"corr_{group}": fit["corr"],
@@ -83,14 +91,22 @@ def anticipation_section(decl: Anticipation) -> Section:
             rows[name] = _scores(theta, truth, decl.groups, model)
             if held is None:
                 held = _scores(held_constant(truth), truth, decl.groups, model)
+            if decl.model_truth is not None:
+                own = np.asarray(decl.model_truth(windows, dt, np.asarray(
+                    result["predictor"].theta_const, dtype=float)), dtype=float)
+                rows[name] |= _scores(theta, own, decl.groups, model, "_model")
+                if f"r2_{decl.groups[0][0]}_model" not in held:
+                    held |= _scores(held_constant(own), own, decl.groups, model, "_model")
         if not rows:
             return None
         return {**rows, TRUTH_HELD: held}
 
     def render(rows: dict, results: dict) -> list[str]:
         groups = [g for g, _ in decl.groups]
+        own = [g for g in groups if any(f"r2_{g}_model" in r for r in rows.values())]
         head = ["predictor"] + [c for g in groups for c in
-                                (f"R² {g}", f"corr {g}", f"R² {g} (first / last step)")]
+                                (f"R² {g}", f"corr {g}", f"R² {g} (first / last step)")] + [
+            c for g in own for c in (f"R² {g}, the model's need", f"corr {g}, the model's need")]
         table = []
         for name, r in rows.items():
             cells = [code(name) if name != TRUTH_HELD else "truth at the start, held"]
@@ -98,11 +114,14 @@ def anticipation_section(decl: Anticipation) -> Section:
                 steps = r.get(f"r2_{g}_by_step") or [None]
                 cells += [fmt(r.get(f"r2_{g}"), ".3f"), fmt(r.get(f"corr_{g}"), ".3f"),
                           f"{fmt(steps[0], '.3f')} / {fmt(steps[-1], '.3f')}"]
+            cells += [fmt(r.get(f"{k}_{g}_model"), ".3f") for g in own for k in ("r2", "corr")]
             table.append(cells)
         windows = next(iter(rows.values())).get("windows")
         return Table(head, table).markdown() + [
             "", f"{windows} test windows; R² over every window and horizon step (1 is the "
-            "truth, 0 its mean). " + decl.note]
+            "truth, 0 its mean). " + decl.note + (
+                " \"The model's need\": what each predictor's own model, with its θ_const, "
+                "needs on the measured trajectory." if own else "")]
 
     return Section("anticipation", "Anticipation: the predicted parameters against the "
                    "simulator's truth over the horizon", compute, render)

@@ -30,7 +30,7 @@ from hypermpc.experiment import (
 from hypermpc.models import QUADROTOR
 from hypermpc.models.quadrotor import GRAVITY, PAYLOAD_MASS
 
-__all__ = ["BASE_OF", "FORCES", "NEEDED_LABEL", "needed_force", "window_theta",
+__all__ = ["BASE_OF", "FORCES", "NEEDED_LABEL", "needed_force", "window_theta", "model_needed",
            "closed_loop_needed", "sections", "FIGURES", "tracking_figures"]
 
 BASE_OF = {"const_l": "const_l", "hd_l": "const_l", "dob": "const_l", "hyperpm": "const_l",
@@ -63,6 +63,27 @@ def window_theta(windows, dt: float) -> np.ndarray:
     """``[W, H, P]`` the needed force over every window's horizon as θ rows."""
     rope = np.stack([windows.extras[f"rope_f{c}"] for c in "xyz"], axis=-1)
     return _as_theta(needed_force(windows.states[..., 7:10], rope, dt))
+
+
+def model_needed(windows, dt: float, theta_const: np.ndarray) -> np.ndarray:
+    """``[W, H, P]`` the force the nominal model, with ``theta_const``'s drag, thrust and
+    mass, needs on each window's measured trajectory: ``m (v̇ − a)``, ``a`` the model's
+    acceleration without additive forces at the measured states and thrusts, averaged over
+    90 ms like :func:`needed_force`. It differs from the rope's account where the fitted
+    drag or thrust coefficient does not match the vehicle's."""
+    import jax
+    import jax.numpy as jnp
+
+    theta = np.array(theta_const, dtype=float)
+    theta[list(FORCES)] = 0.0
+    rate = jax.jit(jax.vmap(jax.vmap(QUADROTOR.f_jax, in_axes=(0, 0, None)),
+                            in_axes=(0, 0, None)))
+    velocity = windows.states[..., 7:10]
+    model = np.asarray(rate(jnp.asarray(windows.states), jnp.asarray(windows.controls),
+                            jnp.asarray(theta)))[..., 7:10]
+    mass = theta[QUADROTOR.parameter_index("m")]
+    force = mass * (np.gradient(velocity, dt, axis=-2) - model)
+    return _as_theta(uniform_filter1d(force, size=9, axis=-2, mode="nearest"))
 
 
 def closed_loop_needed(episode, period: float) -> np.ndarray:
@@ -106,6 +127,7 @@ def sections(paper: Mapping[str, float]) -> tuple[Section, ...]:
         anticipation_section(Anticipation(
             truth=window_theta, groups=(("horizontal", ("fx", "fy")), ("vertical", ("fz",))),
             predictors=("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "hyperpm_dob"),
+            model_truth=model_needed,
             note="The truth is the force the nominal model needs: the rope's pull plus m_p(v̇ + "
             "g), averaged over 90 ms. The residual variants' forces add to their network's own "
             "and are not scored.")),
