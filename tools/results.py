@@ -250,7 +250,8 @@ def _sweep_over_seeds(name: str, root: Path) -> str:
     groups = [k[3:] for k in scored[0]["test"]["anticipation"]
               if k.startswith("r2_") and not k.endswith("_by_step")] if scored else []
     lines = [f"| `{field}` | validation error | test error | test windows |"
-             + "".join(f" R² {g} |" for g in groups), "|---|---|---|---|" + "---|" * len(groups)]
+             + "".join(f" R² {g.replace('_model', ', the model’s need')} |" for g in groups),
+             "|---|---|---|---|" + "---|" * len(groups)]
     for value, run in zip(sweeps[0]["values"], runs, strict=True):
         rows = [s["runs"][run] for s in sweeps if run in s["runs"]]
         val = np.array([r["best_val_error"] for r in rows])
