@@ -180,6 +180,9 @@ class PaperPredictors:
         res: the residual network (None: not trained).
         n_reg: HyperPM's L1 penalty on the deviations (both HyperPM variants).
         batch_sizes: predictor -> its batch size where it differs from the paper's.
+        history_rates: the history networks (HyperDynamics and HyperPM) also read the
+            history's sample-to-sample increments (``PredictorSpec.history_rates``; not in
+            the paper).
     """
 
     hyperpm: HyperPMConfig
@@ -188,6 +191,7 @@ class PaperPredictors:
     res: ResidualConfig | None = None
     n_reg: float = 0.05
     batch_sizes: Mapping[str, int] = field(default_factory=dict)
+    history_rates: bool = False
 
     def spec(self, name: str) -> PredictorSpec:
         """The specification of the paper's predictor ``name``.
@@ -209,6 +213,8 @@ class PaperPredictors:
                                    {"architecture": networks[name]})
         if name in ("hyperpm", "hyperpm_eac"):
             options["n_reg"] = self.n_reg
+        if name in ("hd_s", "hd_l", "hyperpm", "hyperpm_eac"):
+            options["history_rates"] = self.history_rates
         return PredictorSpec(name, mode, self.batch_sizes.get(name, _BATCH[mode]), **options)
 
     def specs(self, order: tuple[str, ...] = PAPER_PREDICTORS,
