@@ -46,8 +46,11 @@ class RenderError(RuntimeError):
 
 # --- the results files --------------------------------------------------------------------
 
-def results_path(root: Path, system: str, seeds: bool = False) -> Path:
-    return root / "results" / f"{system}-quick{'-seeds' if seeds else ''}.json"
+def results_path(root: Path, system: str, seeds: bool = False, study: str = "") -> Path:
+    """``results/<system>[-<study>]-quick[-seeds].json``: a study is a quick run of another
+    configuration kept beside the defaults' (e.g. a setting the defaults left off)."""
+    return root / "results" / f"{system}{f'-{study}' if study else ''}-quick" \
+        f"{'-seeds' if seeds else ''}.json"
 
 
 def load_results(root: Path, system: str) -> dict:
@@ -64,7 +67,7 @@ def _git(root: Path, *args: str) -> str:
 
 
 def record(root: Path, system: str, run_dir: Path, wall_s: float | None, command: str,
-           checkout: Path | None = None, seeds: bool = False) -> Path:
+           checkout: Path | None = None, seeds: bool = False, study: str = "") -> Path:
     """Copy ``run_dir/results.json`` to ``root/results/<system>-quick.json`` with its
     provenance: the commit of ``checkout`` (the clone the run was made from; default
     ``root``), whether it had local changes, the command and its wall time (installation
@@ -84,7 +87,7 @@ def record(root: Path, system: str, run_dir: Path, wall_s: float | None, command
         "local_changes": bool(_git(checkout, "status", "--porcelain", "--untracked-files=no")),
         "recorded": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
         "command": command, "wall_s": wall_s}
-    out = results_path(root, system, seeds)
+    out = results_path(root, system, seeds, study)
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(payload, indent=1, sort_keys=False) + "\n")
     return out
@@ -287,10 +290,11 @@ def _mean_std(stats: dict | None, spec: str) -> str:
     return f"{stats['mean']:{spec}} ± {stats['std']:{spec}}"
 
 
-def _over_seeds(system_name: str, root: Path) -> str:
-    """``results/<system>-quick-seeds.json`` (``reproduce --seeds``): each predictor's test
-    error, its controller's cost and its anticipation R², mean ± std across the seeds."""
-    path = results_path(root, system_name, seeds=True)
+def _over_seeds(system_name: str, root: Path, study: str = "") -> str:
+    """``results/<system>[-<study>]-quick-seeds.json`` (``reproduce --seeds``): each
+    predictor's test error, its controller's cost and its anticipation R², mean ± std across
+    the seeds."""
+    path = results_path(root, system_name, seeds=True, study=study)
     if not path.exists():
         raise RenderError(f"{path} is missing: run `hypermpc reproduce {system_name} --preset "
                           f"quick --seeds 0,1,2 --out DIR` and `python tools/results.py record "
@@ -302,8 +306,11 @@ def _over_seeds(system_name: str, root: Path) -> str:
     names = list(dict.fromkeys([*prediction, *(n for k in tasks for n in results.get(k, {}))]))
 
     head = ["predictor / controller", "test error", *(f"{k} cost" for k in tasks)]
+    model_need = any("r2_horizontal_model" in a for a in antic.values())
     if antic:
         head.append("R² horizontal force")
+    if model_need:
+        head.append("R² horizontal, the model’s need")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name in names:
         row = [f"`{name}`", _mean_std(prediction.get(name, {}).get("error_mean"), ".4g"),
@@ -311,6 +318,8 @@ def _over_seeds(system_name: str, root: Path) -> str:
                  for k in tasks)]
         if antic:
             row.append(_mean_std(antic.get(name, {}).get("r2_horizontal"), ".2f"))
+        if model_need:
+            row.append(_mean_std(antic.get(name, {}).get("r2_horizontal_model"), ".2f"))
         lines.append("| " + " | ".join(row) + " |")
     seeds = ", ".join(map(str, results["seeds"]))
     return "\n".join(lines) + (f"\n\nTraining seeds {seeds} on the data of seed "
@@ -559,6 +568,9 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
         out[f"{s}.checks"] = lambda s=s: _checks(s, root)
         out[f"{s}.environment"] = lambda s=s: _environment(s, root)
         out[f"{s}.time"] = lambda s=s: _time(s, root)
+        for path in sorted((root / "results").glob(f"{s}-*-quick-seeds.json")):
+            study = path.name[len(s) + 1:-len("-quick-seeds.json")]
+            out[f"{s}.seeds.{study}"] = lambda s=s, st=study: _over_seeds(s, root, st)
     return out
 
 
@@ -604,6 +616,9 @@ def main(argv=None) -> int:
                      help="the clone the run was made from (default: this repository)")
     rec.add_argument("--seeds", action="store_true",
                      help="a `reproduce --seeds` run: results/<system>-quick-seeds.json")
+    rec.add_argument("--study", default="",
+                     help="a run of another configuration: results/<system>-STUDY-quick[-seeds]"
+                          ".json, rendered as the block <system>.seeds.STUDY")
     rc = sub.add_parser("record-control",
                         help="control.json per seed and controller into results/NAME.json")
     rc.add_argument("name", help="results/NAME.json; NAME ends in -control-seeds")
@@ -623,7 +638,7 @@ def main(argv=None) -> int:
             return 0
         if args.action == "record":
             print(record(ROOT, args.system, args.run_dir, args.wall_s, args.command,
-                         args.checkout, args.seeds))
+                         args.checkout, args.seeds, args.study))
             return 0
         stale = render(ROOT, check=args.check)
     except RenderError as exc:

@@ -24,10 +24,9 @@ def test_the_history_length_is_a_window_setting_of_the_preset():
 def test_history_rates_is_a_setting_of_the_predictor():
     preset = DRONE_SYSTEM.preset("quick")
     spec, train = preset.spec("hyperpm"), preset.train_config("hyperpm")
-    assert spec.history_rates is True  # the drone's default (docs/drone.md)
-    assert preset.spec("const_l").history_rates is False  # no history network
+    assert spec.history_rates is False  # the drone's default (docs/drone.md)
     assert parse_values(spec, train, "history_rates", "false,true") == [False, True]
-    assert with_override(spec, train, "history_rates", False)[0].history_rates is False
+    assert with_override(spec, train, "history_rates", True)[0].history_rates is True
 
 
 def test_a_sweep_scores_each_run_with_the_systems_anticipation_section_as_the_predictor():

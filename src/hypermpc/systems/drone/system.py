@@ -5,8 +5,8 @@ the strides and state weights): horizon 100 samples at 100 Hz, strides 5 / 10, s
 x, y 1, z 10, vx, vy 0.1, vz 1; HyperPM 8 control points, GRU 16, 8 features, σ_robust 0.05,
 batch 128; HD_l GRU 16 + 2×128; res one layer of 32 (tanh) adding frame forces; ``hd_l_res``
 and ``hyperpm_res`` predict the forces on top of the trained ``res``. A history of 100 samples
-(the authors' code: 25) and the history's increments as further inputs, each chosen on the
-validation split over three training seeds. Choices: ``docs/drone.md``."""
+(the authors' code: 25), chosen on the validation split over three training seeds. Choices:
+``docs/drone.md``."""
 
 from __future__ import annotations
 
@@ -57,10 +57,12 @@ default 0.05 weighs |Δθ| in newtons here (additive forces) and holds the horiz
 at θ_const. The sweep that chose 0 is in docs/drone.md."""
 _TABLE = ("const_l", "hd_l", "dob", "hyperpm", "hyperpm_eac", "hyperpm_dob", "res", "hd_l_res",
           "hyperpm_res")
-_RATES = True
-"""The history networks also read the history's sample-to-sample increments: scaled by its
-range, a velocity's change under the rope's pull is a small fraction of the input. Chosen on
-the validation split over three training seeds (docs/drone.md, "What limits HyperPM")."""
+_RATES = False
+"""Whether the history networks also read the history's sample-to-sample increments. Off:
+on the PID flights they lower the validation error of ``hd_l`` and HyperPM far beyond the
+seeds' spread, but the MPC's own flights put increments into the history that the PID data
+never showed, and every history network tracks far worse with them (docs/drone.md, "What
+limits HyperPM"). Sweepable (``--set history_rates=false,true``)."""
 _PREDICTORS = PaperPredictors(_HYPERPM, hd_l=_HD, res=_RES, n_reg=_N_REG,
                               history_rates=_RATES).specs(_TABLE, others=(
     PredictorSpec("dob", "long", 128, architecture=_DOB),
