@@ -118,3 +118,21 @@ def test_closed_loop_runs_over_seeds_are_recorded_and_rendered(tmp_path):
     assert "| `const_l` | 6 ± 2 | 1.000 ± 0.000 |" in table, table  # 6.5 ± 1.5
     assert "| `hyperpm_long` | 1 ± 0 |" in table, table  # a second run of one predictor
     assert "2 test paths of 1 s per controller and training seed (0, 1)" in table
+
+
+def test_a_study_over_seeds_is_recorded_beside_the_defaults_and_rendered(tmp_path):
+    tool = _tool()
+    run = tmp_path / "run"
+    run.mkdir()
+    results = json.loads((ROOT / "results" / "drone-quick-seeds.json").read_text())
+    results["prediction"]["hyperpm"]["error_mean"] = {"mean": 0.123456, "std": 0.001}
+    (run / "results.json").write_text(json.dumps(results))
+    (tmp_path / "results").mkdir()
+    with pytest.raises(tool.RenderError, match="--seeds run"):
+        tool.record(tmp_path, "drone", run, None, "reproduce ...", checkout=ROOT, study="x")
+    path = tool.record(tmp_path, "drone", run, None, "reproduce ...", checkout=ROOT,
+                       seeds=True, study="wider")
+    assert path == tmp_path / "results" / "drone-wider-quick-seeds.json"
+    table = tool.tables(tmp_path)["drone.seeds.wider"]()
+    assert "| `hyperpm` | 0.1235 ± 0.001 |" in table, table
+    assert "results/drone-wider-quick-seeds.json" in table
