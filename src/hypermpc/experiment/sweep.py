@@ -22,6 +22,7 @@ import numpy as np
 from hypermpc._env import environment
 from hypermpc._io import FolderLock, atomic_write_json, atomic_write_text
 from hypermpc.errors import ConfigError
+from hypermpc.evaluation.metrics import paired_win_rate
 from hypermpc.evaluation.report import prediction_section
 from hypermpc.experiment.job_functions import TrainJob, train_job
 from hypermpc.experiment.jobs import Job, JobPool
@@ -202,7 +203,7 @@ def _paired_by_class(system: System, names: list[str], evaluations: list[dict]
             label: {"windows": int(m.sum()),
                     "error_ratio": (float(errors[m].mean() / reference[m].mean())
                                     if m.any() else None),
-                    "win_rate": float((errors[m] < reference[m]).mean()) if m.any() else None}
+                    "win_rate": paired_win_rate(errors[m], reference[m]) if m.any() else None}
             for label, m in masks.items()}}
     return out
 

@@ -8,6 +8,7 @@ drawn over the predicted forces, in the prediction and the closed-loop figures.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -65,22 +66,27 @@ def window_theta(windows, dt: float) -> np.ndarray:
     return _as_theta(needed_force(windows.states[..., 7:10], rope, dt))
 
 
+@functools.cache
+def _window_rates():
+    """The nominal model's state derivative over ``[W, H]`` states and controls under one
+    θ, jitted once per process (every scored predictor reuses it)."""
+    import jax
+
+    return jax.jit(jax.vmap(jax.vmap(QUADROTOR.f_jax, in_axes=(0, 0, None)),
+                            in_axes=(0, 0, None)))
+
+
 def model_needed(windows, dt: float, theta_const: np.ndarray) -> np.ndarray:
     """``[W, H, P]`` the force the nominal model, with ``theta_const``'s drag, thrust and
     mass, needs on each window's measured trajectory: ``m (v̇ − a)``, ``a`` the model's
     acceleration without additive forces at the measured states and thrusts, averaged over
     90 ms like :func:`needed_force`. It differs from the rope's account where the fitted
     drag or thrust coefficient does not match the vehicle's."""
-    import jax
-    import jax.numpy as jnp
-
     theta = np.array(theta_const, dtype=float)
     theta[list(FORCES)] = 0.0
-    rate = jax.jit(jax.vmap(jax.vmap(QUADROTOR.f_jax, in_axes=(0, 0, None)),
-                            in_axes=(0, 0, None)))
     velocity = windows.states[..., 7:10]
-    model = np.asarray(rate(jnp.asarray(windows.states), jnp.asarray(windows.controls),
-                            jnp.asarray(theta)))[..., 7:10]
+    model = np.asarray(_window_rates()(windows.states, windows.controls,
+                                       theta.astype(np.float32)))[..., 7:10]
     mass = theta[QUADROTOR.parameter_index("m")]
     force = mass * (np.gradient(velocity, dt, axis=-2) - model)
     return _as_theta(uniform_filter1d(force, size=9, axis=-2, mode="nearest"))
