@@ -124,3 +124,47 @@ def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbe
                   for n, m in r["held_out"].items()}, r["prediction"]) for r in rows]
 
     assert numbers(again["rounds"]) == numbers(results["rounds"])
+    # every round's runs are also scored on the data of their own held-out closed loop
+    for row in results["rounds"]:
+        assert set(row["closed_loop"]) == {"const_l", "hyperpm"}
+        assert all(np.isfinite(v["error_mean"]) and v["error_mean"] > 0
+                   for v in row["closed_loop"].values())
+    assert (rounds / "round_0" / "held_out" / "hyperpm" / "planned.npz").is_file()
+
+
+def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
+        toy_experiment, tmp_path):
+    # a reproduce --seeds folder: seed_S/runs beside the shared data (both seeds start from
+    # the same weights here; their fine-tuning seeds differ)
+    run, out = tmp_path / "seeds", tmp_path / "improve"
+    run.mkdir()
+    (run / "data").symlink_to(toy_experiment / "data")
+    for s in (0, 1):
+        (run / f"seed_{s}").mkdir()
+        (run / f"seed_{s}" / "runs").symlink_to(toy_experiment / "runs")
+    result = CliRunner().invoke(main, [
+        "improve", TOY, "--preset", "tiny", "--run", str(run), "--out", str(out),
+        "--rounds", "1", "--controllers", "hyperpm", "--episodes", "2", "--epochs", "1",
+        "--seeds", "0,1", "--future", "planned"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "improve.json").read_text())
+    assert summary["seeds"] == [0, 1] and summary["settings"]["future"] == "planned"
+    per_seed = [json.loads((out / f"seed_{s}" / "improve.json").read_text()) for s in (0, 1)]
+    for section, field in (("held_out", "cost_mean"), ("prediction", "error_mean"),
+                           ("closed_loop", "error_mean")):
+        for r in (0, 1):
+            stat = summary["rounds"][r][section]["hyperpm"][field]
+            values = [p["rounds"][r][section]["hyperpm"][field] for p in per_seed]
+            assert stat["per_seed"] == {"0": values[0], "1": values[1]}
+            assert stat["mean"] == pytest.approx(np.mean(values))
+            assert stat["std"] == pytest.approx(np.std(values))
+    # round 0 is the same offline run for both seeds; round 1 fine-tuned with seed S on
+    # windows whose horizon holds the plans (the original episodes' plans: what was applied)
+    assert summary["rounds"][0]["held_out"]["hyperpm"]["cost_mean"]["std"] == 0.0
+    for s in (0, 1):
+        config = json.loads((out / f"seed_{s}" / "round_1" / "runs" / "hyperpm" /
+                             "config.json").read_text())
+        assert config["train"]["seed"] == s and config["train_future"] == "planned"
+        assert (out / f"seed_{s}" / "round_1" / "data" / "hyperpm" / "planned.npz").is_file()
+    assert "± " in (out / "report.md").read_text()
+    assert (out / "cost_by_round.png").stat().st_size > 10_000

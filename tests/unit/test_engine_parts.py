@@ -4,6 +4,7 @@ tables, comparisons against a base predictor and cost relative to a reference co
 import json
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from hypermpc.experiment import (
@@ -112,3 +113,13 @@ def test_cost_relative_to_a_reference_controller():
         "| controller | cost / `ref`'s | RMSE |", "|---|---|---|", "| `ref` | 1.000 | 0.500 |",
         "| `other` | 0.500 | — |", "", "A note."]
     assert section.compute(SimpleNamespace(system=system, payload={"mpc": {}})) is None
+
+
+def test_the_plans_of_open_loop_data_are_its_applied_controls_held_at_the_end():
+    from hypermpc.experiment.improve import planned_from_applied
+
+    controls = np.arange(10.0).reshape(5, 2)
+    plans = planned_from_applied(controls, 3)
+    assert plans.shape == (5, 3, 2) and plans.dtype == np.float32
+    np.testing.assert_array_equal(plans[1], controls[1:4])
+    np.testing.assert_array_equal(plans[4], np.repeat(controls[4:], 3, axis=0))

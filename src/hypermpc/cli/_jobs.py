@@ -241,11 +241,20 @@ def _improve_params(system) -> list[click.Parameter]:
               "task's].")
 @click.option("--epochs", type=click.IntRange(min=1), default=None,
               help="Fine-tuning epochs per round [default: a quarter of the preset's].")
+@click.option("--future", type=click.Choice(["applied", "planned"]),  # FutureControls
+              default="applied", show_default=True,
+              help="The controls the fine-tuning windows' horizon holds: those applied, or "
+              "the plans the predictor was given (it then learns what happens to the plans "
+              "it is actually given).")
+@click.option("--seeds", default=None, metavar="S1,S2,...",
+              help="Improve each training seed of a `reproduce --seeds` folder (--run; its "
+              "seed_S runs, its data) with fine-tuning seed S into OUT/seed_S; "
+              "OUT/improve.json and OUT/report.md give mean ± std across seeds.")
 @_executor_options
 @click.pass_context
 @_user_errors
 def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episodes, epochs,
-            workers, executor, address, preset, task):
+            future, seeds, workers, executor, address, preset, task):
     """Rounds of learning from the closed loop: log each controller's own episodes, add
     them to the data, fine-tune, evaluate on held-out initial conditions."""
     from pathlib import Path
@@ -255,13 +264,16 @@ def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episod
 
     names = tuple(n.strip() for n in controllers.split(",") if n.strip())
     settings = ImproveSettings(rounds=rounds, controllers=names, episodes=episodes,
-                               epochs=epochs, task=task)
+                               epochs=epochs, task=task, future=future)
+    seed_list = _int_list(seeds, "--seeds") if seeds is not None else None
     out = _writable_folder(out_dir)
     with _pool(workers, executor, address) as pool:
         results = run(ctx.meta["system"], Path(run_dir), out, settings, preset_name=preset,
-                      pool=pool, log=_echo, data=None if data_dir is None else Path(data_dir))
+                      pool=pool, log=_echo, data=None if data_dir is None else Path(data_dir),
+                      seeds=seed_list)
     for row in results["rounds"]:
         click.echo(f"round {row['round']}: " + ", ".join(
-            f"{n} cost {m['cost_mean']:.4g}" for n, m in row["held_out"].items()))
+            f"{n} cost {m['cost_mean']['mean'] if seed_list else m['cost_mean']:.4g}"
+            for n, m in row["held_out"].items()))
     click.echo(f"wrote {out / 'improve.json'} and {out / 'report.md'}")
     _fail_jobs(results.get("failed_jobs"))

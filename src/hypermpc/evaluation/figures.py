@@ -237,9 +237,11 @@ def plot_load_transfer(path: Path, runs: Sequence[Mapping[str, np.ndarray]],
 
 
 def plot_cost_by_round(path: Path, rounds: Sequence[Mapping], controllers: Sequence[str],
-                       title: str = "Held-out closed-loop cost by round") -> Path:
-    """``hypermpc improve``'s held-out cost (mean ± std over the episodes) and success rate
-    against the round, one line per controller (``improve.json``'s ``rounds``)."""
+                       title: str = "Held-out closed-loop cost by round",
+                       spread: str = "episodes") -> Path:
+    """``hypermpc improve``'s held-out cost (mean ± std over ``spread``: the episodes, or
+    the training seeds of ``improve --seeds``) and success rate against the round, one line
+    per controller (``improve.json``'s ``rounds``)."""
     fig, (ax, ax_ok) = plt.subplots(1, 2, figsize=(10.4, 3.6))
     for name in controllers:
         held = [(r["round"], r["held_out"][name]) for r in rounds if name in r["held_out"]]
@@ -252,7 +254,7 @@ def plot_cost_by_round(path: Path, rounds: Sequence[Mapping], controllers: Seque
         ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.15)
         ax_ok.plot(x, [100 * h["success_rate"] for _, h in held], marker="o", lw=1.4,
                    color=line.get_color(), label=name)
-    for a, label in ((ax, "cost (mean ± std over episodes)"), (ax_ok, "success [%]")):
+    for a, label in ((ax, f"cost (mean ± std over {spread})"), (ax_ok, "success [%]")):
         a.set_xlabel("round (0: the reproduce run's weights)")
         a.set_ylabel(label)
         a.xaxis.get_major_locator().set_params(integer=True)

@@ -12,32 +12,50 @@ HyperPM is trained on data of one policy and deployed under another, the MPC. Ea
 3. the run is fine-tuned from its current weights, θ and input normalisation
    (``train --weights-from``) for ``epochs`` epochs;
 4. every round's runs (round 0: the offline ones) drive the *held-out* initial conditions
-   (the preset's seed) and are evaluated on the original test split.
+   (the preset's seed) and are evaluated on the original test split and on the data of
+   that held-out closed loop (what the predictor meets in deployment: the diagnosis when
+   the closed-loop gain does not appear).
+
+With ``future=planned`` the fine-tuning windows' horizon holds the plans the predictor was
+given instead of the controls then applied (the paper's second limitation: the predictor
+learns what happens to the plans it is actually given); the original episodes' plans are
+their applied controls. With several training seeds (``seeds``), each seed's reproduce runs
+(``RUN/seed_S``) are improved with fine-tuning seed ``S`` into ``OUT/seed_S`` on one pool,
+and ``OUT/improve.json`` gives every number's mean and standard deviation across seeds.
 
 Everything runs as jobs of the engine's pool; completed fine-tuning runs are reused, so an
 interrupted ``improve`` run again resumes where it stopped (the closed loops are
 deterministic and run again). Results: ``improve.json`` (``rounds``: one entry per round
-with ``held_out`` → controller → the task's summary and ``prediction`` → controller →
-``error_mean``), ``report.md`` and ``cost_by_round.png`` (the held-out cost and success
-against the round).
+with ``held_out`` → controller → the task's summary, ``prediction`` → controller →
+``error_mean`` on the original test split and ``closed_loop`` → controller → ``error_mean``
+on the held-out closed loop's data), ``report.md`` and ``cost_by_round.png`` (the held-out
+cost and success against the round).
 """
 
 from __future__ import annotations
 
 import time
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
+
 from hypermpc._io import atomic_write_json, atomic_write_text
+from hypermpc.data import FutureControls
 from hypermpc.errors import ConfigError
 from hypermpc.experiment.job_functions import ControlJob, TrainJob, control_job, train_job
 from hypermpc.experiment.jobs import Job
+from hypermpc.experiment.seeds import across_seeds, prefixed
 from hypermpc.experiment.system import System
 
-__all__ = ["ImproveSettings", "improve", "merge_job", "MergeJob"]
+__all__ = ["ImproveSettings", "improve", "merge_job", "MergeJob", "planned_from_applied"]
 
 TRAINING_SEED = 1000
 """Round r's training initial conditions are those of seed ``TRAINING_SEED + r``."""
+
+_HELD_OUT = ("cost_mean", "success_rate", "solver_failure_rate")
 
 
 @dataclass(frozen=True)
@@ -50,6 +68,8 @@ class ImproveSettings:
         episodes: closed-loop episodes logged per controller and round (None: the task's).
         epochs: fine-tuning epochs per round (None: a quarter of the preset's, at least 1).
         task: the closed-loop task (None: the system's first).
+        future: the controls the fine-tuning windows' horizon holds: those applied, or the
+            plans the predictor was given.
     """
 
     rounds: int = 3
@@ -57,6 +77,7 @@ class ImproveSettings:
     episodes: int | None = None
     epochs: int | None = None
     task: str | None = None
+    future: FutureControls = FutureControls.APPLIED
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rounds, int) and self.rounds >= 1):
@@ -65,6 +86,13 @@ class ImproveSettings:
             raise ConfigError(f"--episodes must be >= 1, got {self.episodes!r}")
         if self.epochs is not None and self.epochs < 1:
             raise ConfigError(f"--epochs must be >= 1, got {self.epochs!r}")
+        if not self.controllers:
+            raise ConfigError("--controllers: give at least one predictor")
+        try:
+            object.__setattr__(self, "future", FutureControls(self.future))
+        except ValueError:
+            raise ConfigError(f"--future {self.future!r}: one of "
+                              f"{[f.value for f in FutureControls]}") from None
 
 
 @dataclass(frozen=True)
@@ -77,6 +105,8 @@ class MergeJob:
         original: the original dataset.
         logs: closed-loop dataset folders, in order.
         out_dir: the merged dataset's folder; its split is ``out_dir/split.json``.
+        planned: keep the logs' plans (and give the original episodes their applied
+            controls as plans), for fine-tuning on planned controls.
     """
 
     system: str
@@ -84,12 +114,22 @@ class MergeJob:
     original: str
     logs: tuple[str, ...]
     out_dir: str
+    planned: bool = False
+
+
+def planned_from_applied(controls: np.ndarray, length: int) -> np.ndarray:
+    """``[T, length, nu]``: at every sample the applied controls from it on, the last one
+    held past the end — the plan of open-loop data, where what was planned was applied."""
+    controls = np.asarray(controls)
+    index = np.minimum(np.arange(len(controls))[:, None] + np.arange(length)[None, :],
+                       len(controls) - 1)
+    return controls[index].astype(np.float32)
 
 
 def merge_job(job: MergeJob) -> str:
     """Write the merged dataset and its split; returns the split file. The episodes keep
-    their states and controls; extras and planned controls are dropped (the logs' extras
-    are the plant's signals, not the original data's columns)."""
+    their states and controls (and with ``planned`` their plans); extras are dropped (the
+    logs' extras are the plant's signals, not the original data's columns)."""
     from hypermpc.data import DatasetSchema, Episode, load_dataset, save_dataset
     from hypermpc.experiment.registry import get_system
     from hypermpc.experiment.splits import load_system_data
@@ -97,12 +137,20 @@ def merge_job(job: MergeJob) -> str:
     system = get_system(job.system)
     preset = system.preset(job.preset)
     dataset, split = load_system_data(system, job.original, preset)
-    episodes = [Episode(e.id, e.t, e.states, e.controls) for e in dataset.episodes]
+
+    def plan(e, of_log: bool):
+        if not job.planned:
+            return None
+        return e.planned if of_log else planned_from_applied(e.controls, preset.horizon)
+
+    episodes = [Episode(e.id, e.t, e.states, e.controls, planned=plan(e, False))
+                for e in dataset.episodes]
     added = []
     for k, folder in enumerate(job.logs):
         for e in load_dataset(folder, system.model).episodes:
             added.append(f"cl{k}_{e.id}")
-            episodes.append(Episode(added[-1], e.t, e.states, e.controls))
+            episodes.append(Episode(added[-1], e.t, e.states, e.controls,
+                                    planned=plan(e, True)))
     schema = DatasetSchema(
         model=dataset.schema.model, sample_time=dataset.schema.sample_time,
         states=dict(dataset.schema.states), controls=dict(dataset.schema.controls))
@@ -120,12 +168,33 @@ def _epochs(preset, name: str, settings: ImproveSettings) -> int:
     return max(1, preset.train_config(name).epochs // 4)
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """One training seed's rounds: where its runs, logs and data lie, and its jobs' names."""
+
+    run: Path
+    out: Path
+    original: Path
+    seed: int
+    prefix: str = ""
+
+    def run_of(self, r: int, name: str) -> Path:
+        return self.run / "runs" / name if r == 0 else \
+            self.out / f"round_{r}" / "runs" / name
+
+    def held_out_log(self, r: int, name: str) -> Path:
+        return self.out / f"round_{r}" / "held_out" / name
+
+
 def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
-            preset_name: str = "quick", pool, log=print, data: Path | None = None) -> dict:
+            preset_name: str = "quick", pool, log=print, data: Path | None = None,
+            seeds: Sequence[int] | None = None) -> dict:
     """Run the rounds into ``out`` from the reproduce folder ``run`` (its
     ``runs/<controller>``, and its ``data`` unless ``data`` is given, e.g. the shared data
     of a ``--seeds`` run's ``seed_S`` folder); writes and returns ``improve.json``'s
-    content.
+    content. With ``seeds``, ``run`` is a ``reproduce --seeds`` folder: seed ``S``'s runs
+    (``run/seed_S``, data ``run/data``) are improved into ``out/seed_S`` and ``out``'s
+    files give the mean and standard deviation across seeds.
 
     Raises:
         ConfigError: ``run`` lacks a controller's run or the data, or a controller is not a
@@ -134,116 +203,232 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
     t0 = time.perf_counter()
     preset = system.preset(preset_name)
     decl = system.task(settings.task)
-    original = Path(data) if data is not None else run / "data"
-    if not original.exists():
-        raise ConfigError(f"--run {run}: no data folder; point at a `hypermpc reproduce` "
-                          "output folder or give --data")
     for name in settings.controllers:
         preset.spec(name)
-        if not (run / "runs" / name).exists():
-            raise ConfigError(f"--run {run}: no run of {name!r} in {run / 'runs'}; reproduce "
-                              "the system first or drop it from --controllers")
+    if seeds is None:
+        plans = [_Plan(run, out, Path(data) if data is not None else run / "data", 0)]
+    else:
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise ConfigError(f"--seeds {list(seeds)}: give distinct seeds")
+        shared = Path(data) if data is not None else run / "data"
+        plans = [_Plan(run / f"seed_{s}", out / f"seed_{s}", shared, s, f"seed_{s}/")
+                 for s in seeds]
+    for plan in plans:
+        _check_run(plan, settings)
     base = decl.settings_for(preset.name)
     episodes = settings.episodes or base.n_episodes
+    jobs = [j for plan in plans for j in prefixed(
+        _jobs(system, preset, decl, plan, settings, episodes, base.n_episodes), plan.prefix)]
+    log(f"improve {system.name}: {settings.rounds} round(s) of {episodes} closed-loop "
+        f"episodes for {', '.join(settings.controllers)} on task {decl.name!r}"
+        + (f", training seeds {list(seeds)}" if seeds is not None else "")
+        + f", fine-tuning on the {settings.future.value} controls, on {pool.describe()}")
+    outcomes = pool.run(jobs)
+    head = {"system": system.name, "preset": preset.name, "task": decl.name,
+            "settings": {**asdict(settings), "episodes": episodes,
+                         "controllers": list(settings.controllers),
+                         "future": settings.future.value}}
+    per_seed = {}
+    for plan in plans:
+        mine = {n[len(plan.prefix):]: o for n, o in outcomes.items()
+                if n.startswith(plan.prefix)}
+        results = {**head, "run": str(plan.run), "data": str(plan.original),
+                   "seed": plan.seed,
+                   "rounds": [_round(r, settings, mine, plan) for r in range(settings.rounds + 1)],
+                   "failed_jobs": {n: o.error for n, o in mine.items() if not o.ok},
+                   "timing": {"total_s": time.perf_counter() - t0}}
+        _write(plan.out, results, settings.controllers,
+               f"{system.name}, task {decl.name!r}: held-out cost by round", render_improve)
+        per_seed[plan.seed] = results
+    if seeds is None:
+        return per_seed[0]
+    seeds = list(seeds)
+    summary = {**head, "run": str(run), "data": str(plans[0].original), "seeds": seeds,
+               "folders": {str(s): f"seed_{s}" for s in seeds},
+               "rounds": _across(per_seed, seeds, settings),
+               "failed_jobs": {f"seed_{s}/{n}": e for s, p in per_seed.items()
+                               for n, e in p["failed_jobs"].items()},
+               "timing": {"total_s": time.perf_counter() - t0}}
+    _write(out, summary, settings.controllers,
+           f"{system.name}, task {decl.name!r}: held-out cost by round, seeds {seeds}",
+           render_improve_seeds, spread=True)
+    return summary
+
+
+def _check_run(plan: _Plan, settings: ImproveSettings) -> None:
+    if not plan.original.exists():
+        raise ConfigError(f"--run {plan.run}: no data folder; point at a `hypermpc reproduce` "
+                          "output folder or give --data")
+    for name in settings.controllers:
+        if not (plan.run / "runs" / name).exists():
+            raise ConfigError(f"--run {plan.run}: no run of {name!r} in {plan.run / 'runs'}; "
+                              "reproduce the system first (with the same --seeds) or drop it "
+                              "from --controllers")
+
+
+def _jobs(system, preset, decl, plan: _Plan, settings: ImproveSettings, episodes: int,
+          held_episodes: int) -> list[Job]:
     # a task whose episodes come from data: held out on the test split, trained on the
     # training split's references (its seed does not choose them)
-    task_data = str(original) if decl.needs_data else None
-
-    def run_of(r: int, name: str) -> Path:
-        return run / "runs" / name if r == 0 else out / f"round_{r}" / "runs" / name
-
+    task_data = str(plan.original) if decl.needs_data else None
+    planned = settings.future is FutureControls.PLANNED
     jobs = []
     for r in range(settings.rounds + 1):
         for name in settings.controllers:
             after = (f"train:{r}:{name}",) if r else ()
             jobs.append(Job(f"held_out:{r}:{name}", control_job, (ControlJob(
-                system.ref, decl.name, preset.name, name, str(run_of(r, name)), data=task_data),),
-                after=after, cost=2.0 * base.n_episodes))
+                system.ref, decl.name, preset.name, name, str(plan.run_of(r, name)),
+                data=task_data, log_data=str(plan.held_out_log(r, name))),),
+                after=after, cost=2.0 * held_episodes))
             if r == settings.rounds:
                 continue
-            logs = [out / f"round_{k + 1}" / "logs" / name for k in range(r + 1)]
+            logs = [plan.out / f"round_{k + 1}" / "logs" / name for k in range(r + 1)]
             jobs.append(Job(f"log:{r + 1}:{name}", control_job, (ControlJob(
-                system.ref, decl.name, preset.name, name, str(run_of(r, name)),
+                system.ref, decl.name, preset.name, name, str(plan.run_of(r, name)),
                 overrides={"seed": TRAINING_SEED + r + 1, "n_episodes": episodes},
                 log_data=str(logs[-1]), data=task_data, split="train"),), after=after,
                 cost=2.0 * episodes))
-            merged = out / f"round_{r + 1}" / "data" / name
+            merged = plan.out / f"round_{r + 1}" / "data" / name
             jobs.append(Job(f"merge:{r + 1}:{name}", merge_job, (MergeJob(
-                system.ref, preset.name, str(original), tuple(map(str, logs)), str(merged)),),
+                system.ref, preset.name, str(plan.original), tuple(map(str, logs)),
+                str(merged), planned=planned),),
                 after=tuple(f"log:{k + 1}:{name}" for k in range(r + 1)), cost=5.0))
             jobs.append(Job(f"train:{r + 1}:{name}", train_job, (TrainJob(
-                system.ref, name, name, str(merged), str(run_of(r + 1, name)), preset.name,
-                seed=0, reuse=True, epochs=_epochs(preset, name, settings),
-                split_file=str(merged / "split.json"), weights_from=str(run_of(r, name))),),
+                system.ref, name, name, str(merged), str(plan.run_of(r + 1, name)),
+                preset.name, seed=plan.seed, reuse=True, epochs=_epochs(preset, name, settings),
+                split_file=str(merged / "split.json"),
+                weights_from=str(plan.run_of(r, name)), future=settings.future),),
                 after=(f"merge:{r + 1}:{name}",), cost=50.0))
-    log(f"improve {system.name}: {settings.rounds} round(s) of {episodes} closed-loop "
-        f"episodes for {', '.join(settings.controllers)} on task {decl.name!r}, "
-        f"on {pool.describe()}")
-    outcomes = pool.run(jobs)
-    failed = {n: o.error for n, o in outcomes.items() if not o.ok}
-    results = {"system": system.name, "preset": preset.name, "task": decl.name,
-               "run": str(run), "data": str(original),
-               "settings": {**asdict(settings), "episodes": episodes,
-                            "controllers": list(settings.controllers)},
-               "rounds": [_round(r, settings, outcomes, run_of, original)
-                          for r in range(settings.rounds + 1)],
-               "failed_jobs": failed, "timing": {"total_s": time.perf_counter() - t0}}
-    atomic_write_json(out / "improve.json", results)
+    return jobs
+
+
+def _write(out: Path, results: dict, controllers, title: str, render: Callable,
+           spread: bool = False) -> None:
     from hypermpc.evaluation.figures import plot_cost_by_round
 
-    plot_cost_by_round(out / "cost_by_round.png", results["rounds"], settings.controllers,
-                       title=f"{system.name}, task {decl.name!r}: held-out cost by round")
-    atomic_write_text(out / "report.md", render_improve(results))
-    return results
+    atomic_write_json(out / "improve.json", results)
+    rounds = results["rounds"]
+    if spread:  # the figure's lines: the means, their band the spread across seeds
+        rounds = [{"round": r["round"], "held_out": {
+            n: {"cost_mean": m["cost_mean"]["mean"], "cost_std": m["cost_mean"]["std"],
+                "success_rate": m["success_rate"]["mean"]}
+            for n, m in r["held_out"].items() if m["cost_mean"]["mean"] is not None}}
+            for r in rounds]
+    plot_cost_by_round(out / "cost_by_round.png", rounds, controllers, title=title,
+                       spread="training seeds" if spread else "episodes")
+    atomic_write_text(out / "report.md", render(results))
 
 
-def _round(r: int, settings: ImproveSettings, outcomes: dict, run_of, original: Path) -> dict:
-    from hypermpc.experiment.pipeline import evaluate_runs
+def _round(r: int, settings: ImproveSettings, outcomes: dict, plan: _Plan) -> dict:
+    from hypermpc.experiment.pipeline import OtherDataWarning, evaluate_runs
 
     held = {n: outcomes[f"held_out:{r}:{n}"].result["summary"] for n in settings.controllers
             if outcomes[f"held_out:{r}:{n}"].ok}
-    runs = [run_of(r, n) for n in settings.controllers
-            if r == 0 or outcomes[f"train:{r}:{n}"].ok]
-    evaluated = evaluate_runs(original, runs) if runs else {}
     names = [n for n in settings.controllers if r == 0 or outcomes[f"train:{r}:{n}"].ok]
+    evaluated = evaluate_runs(plan.original, [plan.run_of(r, n) for n in names]) \
+        if names else {}
     prediction = {n: {"error_mean": float(row["metrics"].error_mean)}
                   for n, row in zip(names, evaluated.values(), strict=True)}
+    closed_loop = {}  # each run on the data of its own held-out closed loop
+    for n in names:
+        if n not in held:
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OtherDataWarning)
+            [row] = evaluate_runs(plan.held_out_log(r, n), [plan.run_of(r, n)],
+                                  split="all").values()
+        closed_loop[n] = {"error_mean": float(row["metrics"].error_mean)}
     logged = {}
     for n in settings.controllers:
         o = outcomes.get(f"log:{r + 1}:{n}")
         if o is not None and o.ok:
             logged[n] = {"cost_mean": o.result["summary"]["cost_mean"]}
     return {"round": r, "held_out": held, "prediction": prediction,
-            "training_loop": logged}
+            "closed_loop": closed_loop, "training_loop": logged}
+
+
+def _across(per_seed: dict[int, dict], seeds: list[int], settings: ImproveSettings
+            ) -> list[dict]:
+    """The rounds of every seed as one: each number's mean and std across seeds."""
+    sections = {"held_out": _HELD_OUT, "prediction": ("error_mean",),
+                "closed_loop": ("error_mean",), "training_loop": ("cost_mean",)}
+    out = []
+    for r in range(settings.rounds + 1):
+        rows = [per_seed[s]["rounds"][r] for s in seeds]
+        row: dict = {"round": r}
+        for key, fields in sections.items():
+            names = [n for n in settings.controllers if any(n in x[key] for x in rows)]
+            row[key] = {n: {f: across_seeds([x[key].get(n, {}).get(f) for x in rows], seeds)
+                            for f in fields} for n in names}
+        out.append(row)
+    return out
+
+
+def _closing(results: dict) -> list[str]:
+    lines = []
+    if results["failed_jobs"]:
+        lines += ["", "Failed jobs: " + "; ".join(f"`{n}`: {e}"
+                                                  for n, e in results["failed_jobs"].items())]
+    return lines + ["", "![held-out cost by round](cost_by_round.png)", "",
+                    f"Total {results['timing']['total_s']:.0f} s. Raw numbers: "
+                    "`improve.json`.", ""]
+
+
+def _intro(results: dict, spread: str) -> list[str]:
+    s = results["settings"]
+    return [f"Task `{results['task']}`; {s['episodes']} closed-loop episodes per controller "
+            "and round from training initial conditions, fine-tuning on the "
+            f"{s['future']} controls; held-out: the preset's initial conditions. Per round "
+            "and controller: the held-out cost mean (success, episodes with a failed solve), "
+            "the error on the original data's test split (*test*) and on the data of the "
+            f"held-out closed loop itself (*closed loop*){spread}.", ""]
 
 
 def render_improve(results: dict) -> str:
     """``report.md`` of an ``improve`` run: per round and controller the held-out cost,
-    success and failed solves, and the error on the original test split."""
-    rounds = results["rounds"]
+    success and failed solves, the error on the original test split and on the held-out
+    closed loop's data."""
     names = results["settings"]["controllers"]
     lines = [f"# {results['system']} — learning from the closed loop ({results['preset']} "
-             "preset)", "",
-             f"Task `{results['task']}`; {results['settings']['episodes']} closed-loop "
-             "episodes per controller and round from training initial conditions; held-out: "
-             "the preset's initial conditions. Cost mean (success, episodes with a failed "
-             "solve) on the held-out ones; the test-split error of the original data.", "",
-             "| round | " + " | ".join(f"`{n}` cost | `{n}` test error" for n in names) + " |",
-             "|---|" + "---|---|" * len(names)]
-    for row in rounds:
+             f"preset, training seed {results.get('seed', 0)})", "", *_intro(results, ""),
+             "| round | " + " | ".join(f"`{n}` cost | test | closed loop" for n in names)
+             + " |", "|---|" + "---|---|---|" * len(names)]
+    for row in results["rounds"]:
         cells = []
         for n in names:
             m, p = row["held_out"].get(n), row["prediction"].get(n)
+            c = row.get("closed_loop", {}).get(n)
             cells.append("—" if m is None else f"{m['cost_mean']:.4g} "
                          f"({100 * m['success_rate']:.0f} %, "
                          f"{100 * m['solver_failure_rate']:.0f} %)")
-            cells.append("—" if p is None else f"{p['error_mean']:.4g}")
+            cells += ["—" if v is None else f"{v['error_mean']:.4g}" for v in (p, c)]
         lines.append(f"| {row['round']} | " + " | ".join(cells) + " |")
-    if results["failed_jobs"]:
-        lines += ["", "Failed jobs: " + "; ".join(f"`{n}`: {e}"
-                                                  for n, e in results["failed_jobs"].items())]
-    lines += ["", "![held-out cost by round](cost_by_round.png)", "",
-              f"Total {results['timing']['total_s']:.0f} s. Raw numbers: `improve.json`.",
-              ""]
-    return "\n".join(lines)
+    return "\n".join(lines + _closing(results))
 
+
+def render_improve_seeds(results: dict) -> str:
+    """``report.md`` of ``improve --seeds``: the numbers of :func:`render_improve` as mean
+    ± std across the training seeds."""
+    names = results["settings"]["controllers"]
+
+    def pm(stat: dict | None, fmt: str = ".4g", scale: float = 1.0) -> str:
+        if stat is None or stat["mean"] is None:
+            return "—"
+        return f"{scale * stat['mean']:{fmt}} ± {scale * stat['std']:{fmt}}"
+
+    lines = [f"# {results['system']} — learning from the closed loop ({results['preset']} "
+             f"preset, training seeds {', '.join(map(str, results['seeds']))})", "",
+             *_intro(results, "; mean ± std across the training seeds, each seed's own "
+                     "report in `seed_S/`"),
+             "| round | controller | cost | success [%] | failed solves [%] | test | "
+             "closed loop |", "|---|---|---|---|---|---|---|"]
+    for row in results["rounds"]:
+        for n in names:
+            m = row["held_out"].get(n, {})
+            lines.append(
+                f"| {row['round']} | `{n}` | {pm(m.get('cost_mean'))} | "
+                f"{pm(m.get('success_rate'), '.0f', 100)} | "
+                f"{pm(m.get('solver_failure_rate'), '.0f', 100)} | "
+                f"{pm(row['prediction'].get(n, {}).get('error_mean'))} | "
+                f"{pm(row['closed_loop'].get(n, {}).get('error_mean'))} |")
+    return "\n".join(lines + _closing(results))

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from hypermpc.data import DataError
+from hypermpc.data import DataError, FutureControls
 from hypermpc.data.folder import generated_dataset
 from hypermpc.experiment.logged_data import save_closed_loop_data
 from hypermpc.experiment.pipeline import load_system_data, train_run
@@ -49,6 +49,7 @@ class TrainJob:
         epochs: the run's epochs instead of the preset's (None: the preset's).
         split_file: the episodes of each split as a JSON file (None: the system's split).
         weights_from: a trained run of the same predictor to fine-tune (None: fresh).
+        future: the controls the training windows' horizon holds (applied or planned).
     """
 
     system: str
@@ -65,6 +66,7 @@ class TrainJob:
     epochs: int | None = None
     split_file: str | None = None
     weights_from: str | None = None
+    future: FutureControls = FutureControls.APPLIED
 
 
 @dataclass(frozen=True)
@@ -135,7 +137,7 @@ def train_job(job: TrainJob) -> dict:
                             overwrite=True, on_epoch=on_epoch if job.verbose else None,
                             override=None if job.override is None else dict(job.override),
                             epochs=job.epochs, split_file=job.split_file,
-                            weights_from=job.weights_from)
+                            weights_from=job.weights_from, future=job.future)
         status, reused = RunStatus(outcome.status), outcome.reused
         best, epoch = outcome.best_val_error, outcome.best_epoch
     except TrainingDiverged as exc:

@@ -17,7 +17,7 @@ import numpy as np
 
 from hypermpc._env import environment
 from hypermpc._io import LOCK_FILE, FolderLock
-from hypermpc.data import DataError, make_windows
+from hypermpc.data import DataError, FutureControls, make_windows
 from hypermpc.data.fingerprint import episodes_digest, fingerprint
 from hypermpc.errors import ConfigError
 from hypermpc.evaluation.metrics import prediction_metrics
@@ -48,7 +48,7 @@ __all__ = ["load_system_data", "split_windows", "train_run", "evaluate_runs", "R
 RUN_FILES = (CONFIG_FILE, BEST_FILE, HISTORY_FILE, RESUME_FILE)
 _REUSE_KEYS = ("system", "model", "model_signature", "preset", "predictor", "normaliser",
                "history", "horizon", "stride_test", "sample_time", "theta_init", "train",
-               "state_weights", "split", "data.schema", "data.splits")
+               "state_weights", "split", "data.schema", "data.splits", "train_future")
 """What must be equal for ``reuse`` to keep a completed run (not paths or versions)."""
 _RESUME_KEYS = tuple(k for k in _REUSE_KEYS if k != "train")
 
@@ -165,7 +165,8 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
               seed: int = 0, init_run: str | Path | None = None, resume: bool = False,
               overwrite: bool = False, reuse: bool = False, progress=None, on_epoch=None,
               override: dict | None = None, split_file: str | Path | None = None,
-              weights_from: str | Path | None = None) -> TrainOutcome:
+              weights_from: str | Path | None = None,
+              future: FutureControls = FutureControls.APPLIED) -> TrainOutcome:
     """Train one predictor on a dataset into ``run_dir`` (holding its lock meanwhile).
 
     Args:
@@ -192,6 +193,9 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
         weights_from: a trained run of the same predictor whose weights, θ and input
             normalisation this run starts from (fine-tuning on other data, e.g. closed-loop
             episodes); ``init_run`` is then not used.
+        future: the controls the training windows' horizon holds (the planned ones need
+            every training episode's :attr:`~hypermpc.data.Episode.planned`); validation
+            stays on the applied ones, what the predictor is measured by.
 
     Raises:
         DataError: the data cannot be loaded.
@@ -206,7 +210,8 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
     for name, value in (override or {}).items():
         spec, train_config = with_override(spec, train_config, name, value)
     dataset, split = load_system_data(system, data_path, preset, split_file=split_file)
-    train = split_windows(dataset, split["train"], preset, "train", extras=False)
+    train = split_windows(dataset, split["train"], preset, "train", extras=False,
+                          future=future)
     val = split_windows(dataset, split["val"], preset, "val", extras=False)
     model = system.model
     start = None if weights_from is None else _weights_start(weights_from, spec, model)
@@ -227,7 +232,8 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
         data={**fingerprint(dataset, split), "path": str(Path(data_path).resolve())},
         environment=environment(),
         init_run=None if init_run is None or start is not None else str(init_run),
-        weights_run=None if weights_from is None else str(weights_from))
+        weights_run=None if weights_from is None else str(weights_from),
+        train_future=FutureControls(future))
     with FolderLock(run_dir, "run directory"):
         mode = _prepare_folder(run_dir, config, resume, overwrite, reuse)
         if mode == "reuse":

@@ -10,7 +10,16 @@ import numpy as np
 from hypermpc.experiment.jobs import Job
 from hypermpc.experiment.system import Preset, System
 
-__all__ = ["prefixed", "seeds_payload"]
+__all__ = ["prefixed", "seeds_payload", "across_seeds"]
+
+
+def across_seeds(values: list, seeds: list[int]) -> dict:
+    """``mean``, ``std`` (population), ``n`` and ``per_seed`` of one number over training
+    seeds; a seed's ``None`` (its job failed) is left out of the statistics."""
+    have = [float(v) for v in values if v is not None]
+    return {"mean": float(np.mean(have)) if have else None,
+            "std": float(np.std(have)) if have else None, "n": len(have),
+            "per_seed": dict(zip(map(str, seeds), values, strict=True))}
 
 
 def prefixed(jobs: list[Job], prefix: str) -> list[Job]:
@@ -34,10 +43,7 @@ def seeds_payload(system: System, preset: Preset, payloads: dict[int, dict],
     seeds = list(payloads)
 
     def stats(values: list) -> dict:
-        have = [float(v) for v in values if v is not None]
-        return {"mean": float(np.mean(have)) if have else None,
-                "std": float(np.std(have)) if have else None, "n": len(have),
-                "per_seed": dict(zip(map(str, seeds), values, strict=True))}
+        return across_seeds(values, seeds)
 
     def section(key: str, fields: tuple[str, ...]) -> dict:
         names = list(dict.fromkeys(n for p in payloads.values() for n in p.get(key, {})))

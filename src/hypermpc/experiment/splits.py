@@ -7,7 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from hypermpc.data import DataError, Dataset, Windows, load_dataset, make_windows, split_episodes
-from hypermpc.data.windows import split_counts
+from hypermpc.data.windows import FutureControls, split_counts
 from hypermpc.experiment.system import Preset, System
 
 __all__ = ["load_system_data", "read_split_file", "split_windows", "load_dataset_of"]
@@ -111,10 +111,13 @@ def load_dataset_of(system: System, data_path: str | Path, min_length: int) -> D
 
 
 def split_windows(dataset: Dataset, ids, preset: Preset, split: str,
-                  extras: bool = True) -> Windows:
+                  extras: bool = True, future: FutureControls = FutureControls.APPLIED
+                  ) -> Windows:
     """The windows of a split's episodes; ``extras=False`` leaves the hidden signals out
-    (training never reads them, and on the drone they are as large as the states)."""
+    (training never reads them, and on the drone they are as large as the states);
+    ``future``: the controls their horizon holds (:func:`~hypermpc.data.make_windows`)."""
     episodes = dataset.subset(list(ids)).episodes
     if not extras:
         episodes = [replace(e, extras={}) for e in episodes]
-    return make_windows(episodes, preset.history, preset.horizon, preset.stride(split))
+    return make_windows(episodes, preset.history, preset.horizon, preset.stride(split),
+                        future=future)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from hypermpc._io import atomic_write_json, read_json
-from hypermpc.data import DataError, DatasetSchema
+from hypermpc.data import DataError, DatasetSchema, FutureControls
 from hypermpc.errors import UserError
 from hypermpc.models import DynamicsModel, ModelError, resolve_model
 from hypermpc.models.registry import model_signature
@@ -84,6 +84,9 @@ class RunConfig:
         init_run: the run directory θ_init came from (or None).
         weights_run: the trained run whose weights and normaliser this run started from
             (fine-tuning; None: a fresh network).
+        train_future: the controls the training windows' horizon held: the applied ones,
+            or the plans of closed-loop logs (:class:`~hypermpc.data.FutureControls`);
+            validation and test windows always hold the applied ones.
         train: the optimisation settings.
         state_weights: loss and metric weight per state.
         schema: the dataset's schema.
@@ -111,6 +114,7 @@ class RunConfig:
     environment: dict[str, Any] = field(default_factory=dict)
     init_run: str | None = None
     weights_run: str | None = None
+    train_future: FutureControls = FutureControls.APPLIED
     system_source: str | None = None
     model_source: str | None = None
 
@@ -180,6 +184,8 @@ class RunConfig:
                 raw[key] = int(raw[key])
             raw["sample_time"] = float(raw["sample_time"])
             raw["model_signature"] = {k: list(v) for k, v in raw["model_signature"].items()}
+            if "train_future" in raw:
+                raw["train_future"] = FutureControls(raw["train_future"])
         except (KeyError, TypeError, ValueError, AttributeError, DataError) as exc:
             raise CheckpointError(f"{source}: invalid run configuration ({exc}); retrain the "
                                   "run") from None
