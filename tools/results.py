@@ -357,9 +357,10 @@ def _race_over_seeds(root: Path) -> str:
 
 
 def _improve_over_seeds(name: str, root: Path) -> str:
-    """``results/<name>/seed_*/improve.json`` (``hypermpc improve`` per training seed): per
-    round and controller the held-out cost and success and the test-split error, mean ±
-    std across the seeds."""
+    """``results/<name>/seed_*/improve.json`` (``hypermpc improve``, per training seed or
+    ``--seeds``): per round and controller the held-out cost, success and failed solves, the
+    test-split error and the error on the held-out closed loop's data (where the run
+    measured it), mean ± std across the seeds."""
     files = sorted((root / "results" / name).glob("seed_*/improve.json"))
     runs = [json.loads(f.read_text()) for f in files]
     seeds = [f.parent.name.removeprefix("seed_") for f in files]
@@ -373,24 +374,29 @@ def _improve_over_seeds(name: str, root: Path) -> str:
             return f"{values[0]:{spec}}"
         return f"{np.mean(values):{spec}} ± {np.std(values):{spec}}"
 
-    lines = ["| round | " + " | ".join(f"`{n}` cost (success) | `{n}` test error"
-                                         for n in names) + " |",
-             "|---|" + "---|---|" * len(names)]
-    for k in range(len(runs[0]["rounds"])):
-        cells = []
-        for n in names:
+    lines = ["| controller | round | held-out cost | success | failed solves | test error | "
+             "closed-loop error |", "|---|---|---|---|---|---|---|"]
+    for n in names:
+        for k in range(len(runs[0]["rounds"])):
             held = [r["rounds"][k]["held_out"].get(n) for r in runs]
-            cost = stats([h["cost_mean"] if h else None for h in held], ".0f")
-            success = stats([100 * h["success_rate"] if h else None for h in held], ".0f")
-            error = stats([r["rounds"][k]["prediction"].get(n, {}).get("error_mean")
-                           for r in runs], ".3g")
-            cells += [f"{cost} ({success} %)", error]
-        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+
+            def of(field: str, scale: float = 1.0, held=held):
+                return [None if h is None else scale * h[field] for h in held]
+
+            def error(section: str, k=k, n=n):
+                return stats([r["rounds"][k].get(section, {}).get(n, {}).get("error_mean")
+                              for r in runs], ".3g")
+
+            lines.append(f"| `{n}` | {k} | {stats(of('cost_mean'), '.0f')} | "
+                         f"{stats(of('success_rate', 100), '.0f')} % | "
+                         f"{stats(of('solver_failure_rate', 100), '.0f')} % | "
+                         f"{error('prediction')} | {error('closed_loop')} |")
     settings = runs[0]["settings"]
     return "\n".join(lines) + (
         f"\n\nTraining seeds {', '.join(seeds)}; {settings['episodes']} closed-loop episodes "
-        f"per controller and round, held-out cost on the task's own initial conditions, "
-        f"the test error on the original test split"
+        f"per controller and round, fine-tuned on the {settings.get('future', 'applied')} "
+        "controls; held-out cost on the task's own initial conditions, the test error on the "
+        "original test split, the closed-loop error on the held-out loop's own data"
         + ("; mean ± std across the seeds" if len(runs) > 1 else "") + f" (`results/{name}/`).")
 
 
