@@ -98,3 +98,35 @@ def test_the_section_scores_each_predictor_also_against_its_own_models_need():
     assert held["r2_horizontal_by_step"][0] == held["r2_horizontal_model_by_step"][0] == 1.0
     table = "\n".join(section.render(rows, {}))
     assert "R² horizontal, the model's need" in table and "| `hyperpm` |" in table
+
+
+def test_the_drone_models_need_recovers_a_constant_force_the_model_flies_under():
+    """A flight of the nominal model itself under constant frame forces: the force it needs
+    beyond its own acceleration (model_needed, forces set aside) is those forces."""
+    from types import SimpleNamespace
+
+    import jax
+    import jax.numpy as jnp
+
+    from hypermpc.integrate import rollout
+    from hypermpc.models import QUADROTOR
+    from hypermpc.systems.drone.report import FORCES, model_needed
+
+    dt, steps = 0.01, 120
+    theta = np.array(QUADROTOR.nominal, dtype=float)
+    force = np.array([1.5, -0.8, 0.4])
+    theta[list(FORCES)] = force
+    x0 = np.zeros(QUADROTOR.nx)
+    x0[3] = 1.0  # level, at rest
+    t = np.arange(steps)[:, None] * dt
+    hover = 9.81 * theta[0] / 4 / theta[QUADROTOR.parameter_index("Ct")]
+    controls = hover * (1.0 + 0.05 * np.sin(2 * np.pi * t + np.arange(4)))  # smooth thrusts
+    states = np.asarray(rollout(jax.jit(QUADROTOR.f_jax), jnp.asarray(x0, jnp.float32),
+                                jnp.asarray(controls, jnp.float32),
+                                jnp.asarray(theta, jnp.float32), dt, n_steps=steps))[:-1]
+    windows = SimpleNamespace(states=states[None], controls=controls[None].astype(np.float32))
+    need = model_needed(windows, dt, theta)
+    assert need.shape == (1, steps, QUADROTOR.n_params)
+    inner = need[0, 10:-10][:, list(FORCES)]  # away from the averaging's and gradient's ends
+    np.testing.assert_allclose(inner, np.broadcast_to(force, inner.shape), atol=0.05)
+    assert np.isnan(need[0, :, 0]).all()  # only the forces are scored
