@@ -145,7 +145,7 @@ def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
     result = CliRunner().invoke(main, [
         "improve", TOY, "--preset", "tiny", "--run", str(run), "--out", str(out),
         "--rounds", "1", "--controllers", "hyperpm", "--episodes", "2", "--epochs", "1",
-        "--seeds", "0,1", "--future", "planned"])
+        "--seeds", "0,1", "--future", "planned", "--log-weight", "2"])
     assert result.exit_code == 0, result.output
     summary = json.loads((out / "improve.json").read_text())
     assert summary["seeds"] == [0, 1] and summary["settings"]["future"] == "planned"
@@ -166,5 +166,8 @@ def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
                              "config.json").read_text())
         assert config["train"]["seed"] == s and config["train_future"] == "planned"
         assert (out / f"seed_{s}" / "round_1" / "data" / "hyperpm" / "planned.npz").is_file()
+        split = json.loads((out / f"seed_{s}" / "round_1" / "data" / "hyperpm" /
+                            "split.json").read_text())
+        assert len([i for i in split["train"] if i.startswith("cl0_")]) == 2 * 2  # weight 2
     assert "± " in (out / "report.md").read_text()
     assert (out / "cost_by_round.png").stat().st_size > 10_000

@@ -8,7 +8,8 @@ HyperPM is trained on data of one policy and deployed under another, the MPC. Ea
    sample rate (:func:`hypermpc.experiment.control.save_closed_loop_data`);
 2. the original training episodes and every round's logs so far make the new training set
    (validation and test stay the original ones): each window counts the same, so the
-   closed-loop share grows with the rounds;
+   closed-loop share grows with the rounds (``log_weight`` copies of each logged episode
+   weigh the logs more);
 3. the run is fine-tuned from its current weights, θ and input normalisation
    (``train --weights-from``) for ``epochs`` epochs;
 4. every round's runs (round 0: the offline ones) drive the *held-out* initial conditions
@@ -70,6 +71,8 @@ class ImproveSettings:
         task: the closed-loop task (None: the system's first).
         future: the controls the fine-tuning windows' horizon holds: those applied, or the
             plans the predictor was given.
+        log_weight: how many times each logged episode enters the training set (the mix:
+            1 counts every window the same, original or logged).
     """
 
     rounds: int = 3
@@ -78,6 +81,7 @@ class ImproveSettings:
     epochs: int | None = None
     task: str | None = None
     future: FutureControls = FutureControls.APPLIED
+    log_weight: int = 1
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rounds, int) and self.rounds >= 1):
@@ -86,6 +90,8 @@ class ImproveSettings:
             raise ConfigError(f"--episodes must be >= 1, got {self.episodes!r}")
         if self.epochs is not None and self.epochs < 1:
             raise ConfigError(f"--epochs must be >= 1, got {self.epochs!r}")
+        if not (isinstance(self.log_weight, int) and self.log_weight >= 1):
+            raise ConfigError(f"--log-weight must be an integer >= 1, got {self.log_weight!r}")
         if not self.controllers:
             raise ConfigError("--controllers: give at least one predictor")
         try:
@@ -107,6 +113,7 @@ class MergeJob:
         out_dir: the merged dataset's folder; its split is ``out_dir/split.json``.
         planned: keep the logs' plans (and give the original episodes their applied
             controls as plans), for fine-tuning on planned controls.
+        repeat: copies of each logged episode in the training split (its weight).
     """
 
     system: str
@@ -115,6 +122,7 @@ class MergeJob:
     logs: tuple[str, ...]
     out_dir: str
     planned: bool = False
+    repeat: int = 1
 
 
 def planned_from_applied(controls: np.ndarray, length: int) -> np.ndarray:
@@ -148,9 +156,10 @@ def merge_job(job: MergeJob) -> str:
     added = []
     for k, folder in enumerate(job.logs):
         for e in load_dataset(folder, system.model).episodes:
-            added.append(f"cl{k}_{e.id}")
-            episodes.append(Episode(added[-1], e.t, e.states, e.controls,
-                                    planned=plan(e, True)))
+            for j in range(job.repeat):
+                added.append(f"cl{k}_{e.id}" + (f"_{j}" if j else ""))
+                episodes.append(Episode(added[-1], e.t, e.states, e.controls,
+                                        planned=plan(e, True)))
     schema = DatasetSchema(
         model=dataset.schema.model, sample_time=dataset.schema.sample_time,
         states=dict(dataset.schema.states), controls=dict(dataset.schema.controls))
@@ -291,7 +300,7 @@ def _jobs(system, preset, decl, plan: _Plan, settings: ImproveSettings, episodes
             merged = plan.out / f"round_{r + 1}" / "data" / name
             jobs.append(Job(f"merge:{r + 1}:{name}", merge_job, (MergeJob(
                 system.ref, preset.name, str(plan.original), tuple(map(str, logs)),
-                str(merged), planned=planned),),
+                str(merged), planned=planned, repeat=settings.log_weight),),
                 after=tuple(f"log:{k + 1}:{name}" for k in range(r + 1)), cost=5.0))
             jobs.append(Job(f"train:{r + 1}:{name}", train_job, (TrainJob(
                 system.ref, name, name, str(merged), str(plan.run_of(r + 1, name)),
@@ -378,7 +387,9 @@ def _intro(results: dict, spread: str) -> list[str]:
     s = results["settings"]
     return [f"Task `{results['task']}`; {s['episodes']} closed-loop episodes per controller "
             "and round from training initial conditions, fine-tuning on the "
-            f"{s['future']} controls; held-out: the preset's initial conditions. Per round "
+            f"{s['future']} controls"
+            + (f", each logged episode {s['log_weight']}×" if s.get("log_weight", 1) > 1 else "")
+            + "; held-out: the preset's initial conditions. Per round "
             "and controller: the held-out cost mean (success, episodes with a failed solve), "
             "the error on the original data's test split (*test*) and on the data of the "
             f"held-out closed loop itself (*closed loop*){spread}.", ""]
