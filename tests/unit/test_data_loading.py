@@ -545,16 +545,22 @@ def test_planned_controls_round_trip_in_the_loaded_schemas_control_order(tmp_pat
     assert all(e.planned is None for e in load_dataset(tmp_path / "d", model))
 
 
-def test_plans_of_some_episodes_only_or_of_the_wrong_shape_are_refused(tmp_path):
-    from hypermpc.data import DataError, DatasetSchema, Episode, save_dataset
+def test_plans_of_some_episodes_round_trip_and_plans_of_the_wrong_shape_are_refused(tmp_path):
+    from hypermpc.data import DataError, DatasetSchema, Episode, load_dataset, save_dataset
+    from hypermpc.models import DynamicsModel, Parameter, Variable
 
+    model = DynamicsModel(name="m", states=(Variable("a", "m"), Variable("b", "m")),
+                          controls=(Variable("u", "N"),), parameters=(Parameter("k", "-", 1.0),),
+                          dynamics=lambda ops, x, u, th: ops.stack([u[0], u[0]]))
     episodes = _planned_episodes(nu=1)
     schema = DatasetSchema(model="m", sample_time=0.01, states={"a": "a", "b": "b"},
                            controls={"u": "u"}, extras={"hidden": "hidden"})
-    with pytest.raises(DataError, match="no planned controls but others have"):
-        save_dataset(tmp_path / "d", [episodes[0], dataclasses.replace(episodes[1],
-                                                                      planned=None)], schema)
-    assert not (tmp_path / "d").exists()  # nothing written
+    # a closed-loop log beside open-loop data (hypermpc improve's training sets)
+    save_dataset(tmp_path / "d", [episodes[0], dataclasses.replace(episodes[1],
+                                                                  planned=None)], schema)
+    first, second = load_dataset(tmp_path / "d", model)
+    np.testing.assert_array_equal(first.planned, episodes[0].planned.astype(np.float32))
+    assert second.planned is None
     with pytest.raises(DataError, match=r"planned must have shape \[T=30, H, nu=1\]"):
         Episode("x", np.arange(30) * 0.01, np.zeros((30, 2)), np.zeros((30, 1)),
                 planned=np.zeros((29, 5, 1)))

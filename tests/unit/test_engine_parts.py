@@ -115,11 +115,32 @@ def test_cost_relative_to_a_reference_controller():
     assert section.compute(SimpleNamespace(system=system, payload={"mpc": {}})) is None
 
 
-def test_the_plans_of_open_loop_data_are_its_applied_controls_held_at_the_end():
-    from hypermpc.experiment.improve import planned_from_applied
 
-    controls = np.arange(10.0).reshape(5, 2)
-    plans = planned_from_applied(controls, 3)
-    assert plans.shape == (5, 3, 2) and plans.dtype == np.float32
-    np.testing.assert_array_equal(plans[1], controls[1:4])
-    np.testing.assert_array_equal(plans[4], np.repeat(controls[4:], 3, axis=0))
+def test_planned_training_windows_take_the_logs_plans_and_the_other_episodes_applied_controls():
+    from hypermpc.data import Dataset, DatasetSchema, Episode, FutureControls
+    from hypermpc.experiment.splits import split_windows
+
+    rng = np.random.default_rng(0)
+    steps, horizon = 12, 3
+
+    def episode(i, planned):
+        return Episode(i, np.arange(steps) * 0.1, rng.normal(size=(steps, 2)),
+                       rng.normal(size=(steps, 1)),
+                       planned=rng.normal(size=(steps, horizon, 1)) if planned else None)
+
+    data = Dataset(DatasetSchema(model="m", sample_time=0.1, states={"a": "a", "b": "b"},
+                                 controls={"u": "u"}), (episode("open", False),
+                                                        episode("log", True)))
+    preset = SimpleNamespace(history=2, horizon=horizon, stride=lambda split: 1)
+    applied = split_windows(data, ["open", "log"], preset, "train")
+    planned = split_windows(data, ["open", "log"], preset, "train",
+                            future=FutureControls.PLANNED)
+    assert len(planned) == len(applied) == 2 * (steps - 2 - horizon + 1)
+    log, opened = data.episodes[1], data.episodes[0]
+    is_log = planned.episode == 0  # the logs' windows come first
+    np.testing.assert_array_equal(planned.controls[is_log], log.planned[planned.start[is_log]])
+    np.testing.assert_array_equal(planned.controls[~is_log],
+                                  applied.controls[applied.episode == 0])
+    np.testing.assert_array_equal(planned.states[~is_log], applied.states[applied.episode == 0])
+    assert not np.array_equal(planned.controls[is_log], applied.controls[applied.episode == 1])
+    assert set(planned.episode) == {0, 1} and opened.planned is None

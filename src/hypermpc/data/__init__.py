@@ -3,7 +3,13 @@
 from hypermpc.data.loading import PLANNED_FILE, Dataset, Episode, load_dataset
 from hypermpc.data.saving import save_dataset
 from hypermpc.data.schema import DataError, DatasetSchema, DataWarning, find_schema_file
-from hypermpc.data.windows import FutureControls, Windows, make_windows, split_episodes
+from hypermpc.data.windows import (
+    FutureControls,
+    Windows,
+    concat_windows,
+    make_windows,
+    split_episodes,
+)
 
 __all__ = [
     "DataError",
@@ -18,5 +24,6 @@ __all__ = [
     "Windows",
     "make_windows",
     "FutureControls",
+    "concat_windows",
     "PLANNED_FILE",
 ]

@@ -52,7 +52,6 @@ def save_dataset(folder: str | os.PathLike[str], dataset_or_episodes: Dataset | 
             raise DataError("save_dataset: pass the schema when saving a sequence of episodes")
     if not episodes:
         raise DataError("save_dataset: no episodes to save")
-    planned_io.check_all_or_none(episodes)
     units = dict(schema.units)
     if schema.time_column is not None and schema.time_column in units:
         units["t"] = units.pop(schema.time_column)

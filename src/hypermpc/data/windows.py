@@ -24,7 +24,8 @@ import numpy as np
 from hypermpc.data.loading import Dataset, Episode
 from hypermpc.data.schema import DataError
 
-__all__ = ["split_counts", "split_episodes", "Windows", "make_windows", "FutureControls"]
+__all__ = ["split_counts", "split_episodes", "Windows", "make_windows", "FutureControls",
+           "concat_windows"]
 
 
 def split_counts(n: int, fractions: Sequence[float] = (0.7, 0.2, 0.1)
@@ -271,3 +272,36 @@ def make_windows(dataset_or_episodes: Dataset | Sequence[Episode], history: int,
         row += st.size
     return Windows(history_states=hx, history_controls=hu, controls=u, states=x, extras=ext,
                    episode=episode, start=start, history_extras=hext)
+
+
+def concat_windows(parts: Sequence[Windows]) -> Windows:
+    """Windows of several :func:`make_windows` calls as one batch, in order; each part's
+    ``episode`` indices follow the previous parts' (as if cut from one episode list).
+
+    Raises:
+        DataError: no parts, or parts of other windows or channels.
+    """
+    parts = [p for p in parts if len(p)] or list(parts[:1])
+    if not parts:
+        raise DataError("concat_windows: no windows given")
+    first = parts[0]
+    for p in parts[1:]:
+        if (p.history, p.horizon) != (first.history, first.horizon) or \
+                set(p.extras) != set(first.extras) or \
+                p.states.shape[2] != first.states.shape[2] or \
+                p.controls.shape[2] != first.controls.shape[2]:
+            raise DataError("concat_windows: the parts have other windows or channels")
+    offsets = np.cumsum([0] + [int(p.episode.max()) + 1 if len(p) else 0 for p in parts[:-1]])
+
+    def cat(get):
+        return np.concatenate([get(p) for p in parts])
+
+    return Windows(history_states=cat(lambda p: p.history_states),
+                   history_controls=cat(lambda p: p.history_controls),
+                   controls=cat(lambda p: p.controls), states=cat(lambda p: p.states),
+                   extras={k: cat(lambda p, k=k: p.extras[k]) for k in first.extras},
+                   episode=np.concatenate([p.episode + o for p, o in zip(parts, offsets,
+                                                                          strict=True)]),
+                   start=cat(lambda p: p.start),
+                   history_extras={k: cat(lambda p, k=k: p.history_extras[k])
+                                   for k in first.history_extras})

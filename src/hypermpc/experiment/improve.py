@@ -19,10 +19,11 @@ HyperPM is trained on data of one policy and deployed under another, the MPC. Ea
 
 With ``future=planned`` the fine-tuning windows' horizon holds the plans the predictor was
 given instead of the controls then applied (the paper's second limitation: the predictor
-learns what happens to the plans it is actually given); the original episodes' plans are
-their applied controls. With several training seeds (``seeds``), each seed's reproduce runs
-(``RUN/seed_S``) are improved with fine-tuning seed ``S`` into ``OUT/seed_S`` on one pool,
-and ``OUT/improve.json`` gives every number's mean and standard deviation across seeds.
+learns what happens to the plans it is actually given); the original episodes keep their
+applied controls, which in open-loop data are what was planned. With several training seeds
+(``seeds``), each seed's reproduce runs (``RUN/seed_S``) are improved with fine-tuning seed
+``S`` into ``OUT/seed_S`` on one pool, and ``OUT/improve.json`` gives every number's mean and
+standard deviation across seeds.
 
 Everything runs as jobs of the engine's pool; completed fine-tuning runs are reused, so an
 interrupted ``improve`` run again resumes where it stopped (the closed loops are
@@ -41,8 +42,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
 from hypermpc._io import atomic_write_json, atomic_write_text
 from hypermpc.data import FutureControls
 from hypermpc.errors import ConfigError
@@ -51,7 +50,7 @@ from hypermpc.experiment.jobs import Job
 from hypermpc.experiment.seeds import across_seeds, prefixed
 from hypermpc.experiment.system import System
 
-__all__ = ["ImproveSettings", "improve", "merge_job", "MergeJob", "planned_from_applied"]
+__all__ = ["ImproveSettings", "improve", "merge_job", "MergeJob"]
 
 TRAINING_SEED = 1000
 """Round r's training initial conditions are those of seed ``TRAINING_SEED + r``."""
@@ -111,8 +110,8 @@ class MergeJob:
         original: the original dataset.
         logs: closed-loop dataset folders, in order.
         out_dir: the merged dataset's folder; its split is ``out_dir/split.json``.
-        planned: keep the logs' plans (and give the original episodes their applied
-            controls as plans), for fine-tuning on planned controls.
+        planned: keep the logs' plans, for fine-tuning on planned controls (the original
+            episodes have none: their plans are their applied controls).
         repeat: copies of each logged episode in the training split (its weight).
     """
 
@@ -123,15 +122,6 @@ class MergeJob:
     out_dir: str
     planned: bool = False
     repeat: int = 1
-
-
-def planned_from_applied(controls: np.ndarray, length: int) -> np.ndarray:
-    """``[T, length, nu]``: at every sample the applied controls from it on, the last one
-    held past the end — the plan of open-loop data, where what was planned was applied."""
-    controls = np.asarray(controls)
-    index = np.minimum(np.arange(len(controls))[:, None] + np.arange(length)[None, :],
-                       len(controls) - 1)
-    return controls[index].astype(np.float32)
 
 
 def merge_job(job: MergeJob) -> str:
@@ -146,20 +136,14 @@ def merge_job(job: MergeJob) -> str:
     preset = system.preset(job.preset)
     dataset, split = load_system_data(system, job.original, preset)
 
-    def plan(e, of_log: bool):
-        if not job.planned:
-            return None
-        return e.planned if of_log else planned_from_applied(e.controls, preset.horizon)
-
-    episodes = [Episode(e.id, e.t, e.states, e.controls, planned=plan(e, False))
-                for e in dataset.episodes]
+    episodes = [Episode(e.id, e.t, e.states, e.controls) for e in dataset.episodes]
     added = []
     for k, folder in enumerate(job.logs):
         for e in load_dataset(folder, system.model).episodes:
             for j in range(job.repeat):
                 added.append(f"cl{k}_{e.id}" + (f"_{j}" if j else ""))
                 episodes.append(Episode(added[-1], e.t, e.states, e.controls,
-                                        planned=plan(e, True)))
+                                        planned=e.planned if job.planned else None))
     schema = DatasetSchema(
         model=dataset.schema.model, sample_time=dataset.schema.sample_time,
         states=dict(dataset.schema.states), controls=dict(dataset.schema.controls))

@@ -6,7 +6,15 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from hypermpc.data import DataError, Dataset, Windows, load_dataset, make_windows, split_episodes
+from hypermpc.data import (
+    DataError,
+    Dataset,
+    Windows,
+    concat_windows,
+    load_dataset,
+    make_windows,
+    split_episodes,
+)
 from hypermpc.data.windows import FutureControls, split_counts
 from hypermpc.experiment.system import Preset, System
 
@@ -114,10 +122,26 @@ def split_windows(dataset: Dataset, ids, preset: Preset, split: str,
                   extras: bool = True, future: FutureControls = FutureControls.APPLIED
                   ) -> Windows:
     """The windows of a split's episodes; ``extras=False`` leaves the hidden signals out
-    (training never reads them, and on the drone they are as large as the states);
-    ``future``: the controls their horizon holds (:func:`~hypermpc.data.make_windows`)."""
+    (training never reads them, and on the drone they are as large as the states).
+
+    ``future``: the controls their horizon holds. ``PLANNED`` takes the plans of the
+    episodes that have them (closed-loop logs) and the applied controls of the others: in
+    open-loop data what was planned is what was applied.
+    """
     episodes = dataset.subset(list(ids)).episodes
     if not extras:
         episodes = [replace(e, extras={}) for e in episodes]
-    return make_windows(episodes, preset.history, preset.horizon, preset.stride(split),
-                        future=future)
+
+    def windows(part, kind):
+        return make_windows(part, preset.history, preset.horizon, preset.stride(split),
+                            future=kind)
+
+    if FutureControls(future) is FutureControls.APPLIED:
+        return windows(episodes, FutureControls.APPLIED)
+    logged = [e for e in episodes if e.planned is not None]
+    if not logged:
+        raise DataError("planned future controls: none of the training episodes is a "
+                        "closed-loop log with plans; train on the applied controls")
+    other = [e for e in episodes if e.planned is None]
+    return concat_windows([windows(logged, FutureControls.PLANNED)]
+                          + ([windows(other, FutureControls.APPLIED)] if other else []))
