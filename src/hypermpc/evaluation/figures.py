@@ -239,10 +239,12 @@ def plot_load_transfer(path: Path, runs: Sequence[Mapping[str, np.ndarray]],
 def plot_cost_by_round(path: Path, rounds: Sequence[Mapping], controllers: Sequence[str],
                        title: str = "Held-out closed-loop cost by round",
                        spread: str = "episodes") -> Path:
-    """``hypermpc improve``'s held-out cost (mean ± std over ``spread``: the episodes, or
-    the training seeds of ``improve --seeds``) and success rate against the round, one line
-    per controller (``improve.json``'s ``rounds``)."""
-    fig, (ax, ax_ok) = plt.subplots(1, 2, figsize=(10.4, 3.6))
+    """``hypermpc improve``'s rounds, one line per controller (``improve.json``'s
+    ``rounds``): the held-out cost and, where measured, the error on the held-out closed
+    loop's own data, each relative to the controller's round 0 (band: ± std over
+    ``spread``, the episodes or the training seeds of ``improve --seeds``), and the success
+    rate."""
+    fig, (ax, ax_err, ax_ok) = plt.subplots(1, 3, figsize=(14.0, 3.8))
     for name in controllers:
         held = [(r["round"], r["held_out"][name]) for r in rounds if name in r["held_out"]]
         if not held:
@@ -250,15 +252,29 @@ def plot_cost_by_round(path: Path, rounds: Sequence[Mapping], controllers: Seque
         x = np.array([k for k, _ in held])
         mean = np.array([h["cost_mean"] for _, h in held], dtype=float)
         std = np.array([h.get("cost_std") or 0.0 for _, h in held], dtype=float)
-        line, = ax.plot(x, mean, marker="o", lw=1.4, label=name)
-        ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.15)
+        line, = ax.plot(x, 100 * mean / mean[0], marker="o", lw=1.4, label=name)
+        ax.fill_between(x, 100 * (mean - std) / mean[0], 100 * (mean + std) / mean[0],
+                        color=line.get_color(), alpha=0.15)
+        errors = [(r["round"], r["closed_loop"][name]) for r in rounds
+                  if name in r.get("closed_loop", {})]
+        if errors:
+            xe = np.array([k for k, _ in errors])
+            e = np.array([v["error_mean"] for _, v in errors], dtype=float)
+            es = np.array([v.get("error_std") or 0.0 for _, v in errors], dtype=float)
+            ax_err.plot(xe, 100 * e / e[0], marker="o", lw=1.4, color=line.get_color(),
+                        label=name)
+            ax_err.fill_between(xe, 100 * (e - es) / e[0], 100 * (e + es) / e[0],
+                                color=line.get_color(), alpha=0.15)
         ax_ok.plot(x, [100 * h["success_rate"] for _, h in held], marker="o", lw=1.4,
                    color=line.get_color(), label=name)
-    for a, label in ((ax, f"cost (mean ± std over {spread})"), (ax_ok, "success [%]")):
+    for a, label in ((ax, f"held-out cost [% of round 0] (± std over {spread})"),
+                     (ax_err, "closed-loop prediction error [% of round 0]"),
+                     (ax_ok, "success [%]")):
         a.set_xlabel("round (0: the reproduce run's weights)")
-        a.set_ylabel(label)
+        a.set_ylabel(label, fontsize=8)
         a.xaxis.get_major_locator().set_params(integer=True)
         a.grid(alpha=0.3)
+    ax.axhline(90, color="0.4", ls=":", lw=1.0, label="10 % below round 0")
     ax.legend(fontsize=7)
     fig.suptitle(title)
     return _save(fig, path)

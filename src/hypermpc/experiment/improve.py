@@ -305,7 +305,10 @@ def _write(out: Path, results: dict, controllers, title: str, render: Callable,
         rounds = [{"round": r["round"], "held_out": {
             n: {"cost_mean": m["cost_mean"]["mean"], "cost_std": m["cost_mean"]["std"],
                 "success_rate": m["success_rate"]["mean"]}
-            for n, m in r["held_out"].items() if m["cost_mean"]["mean"] is not None}}
+            for n, m in r["held_out"].items() if m["cost_mean"]["mean"] is not None},
+            "closed_loop": {
+            n: {"error_mean": m["error_mean"]["mean"], "error_std": m["error_mean"]["std"]}
+            for n, m in r["closed_loop"].items() if m["error_mean"]["mean"] is not None}}
             for r in rounds]
     plot_cost_by_round(out / "cost_by_round.png", rounds, controllers, title=title,
                        spread="training seeds" if spread else "episodes")
@@ -409,7 +412,8 @@ def render_improve_seeds(results: dict) -> str:
     def pm(stat: dict | None, fmt: str = ".4g", scale: float = 1.0) -> str:
         if stat is None or stat["mean"] is None:
             return "—"
-        return f"{scale * stat['mean']:{fmt}} ± {scale * stat['std']:{fmt}}"
+        spread = ".2g" if fmt.endswith("g") else fmt
+        return f"{scale * stat['mean']:{fmt}} ± {scale * stat['std']:{spread}}"
 
     lines = [f"# {results['system']} — learning from the closed loop ({results['preset']} "
              f"preset, training seeds {', '.join(map(str, results['seeds']))})", "",
