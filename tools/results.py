@@ -529,14 +529,29 @@ BENCHMARKS = (
 )
 
 
-def _benchmarks(root: Path) -> str:
+DRONE_BENCHMARKS = (
+    ("drone_mpc_step_ms_n160", "MPC step, N = 160, HPIPM called directly, ms", "≤ 6"),
+    ("drone_mpc_step_p95_ms_n160", "the same, p95, ms", "≤ 10"),
+    ("drone_mpc_step_ms_n160_casadi", "the same OCP through CasADi's HPIPM interface, ms", ""),
+    ("drone_hyperpm_mpc_total_ms_n160", "HyperMPC step (inference + solve), ms", "< 10"),
+    ("drone_res_mpc_step_ms_n160", "residual model's MPC step (the network's weights as "
+     "stage parameters), ms", ""),
+    ("drone_datagen_300_episodes_wall_s", "generating 300 episodes of 20 s, s", ""),
+    ("drone_datagen_sim_s_per_wall_s", "data generation, simulated s per wall s", ""),
+    ("drone_train_step_hyperpm_res_over_res", "`hyperpm_res` / `res` training step, same run",
+     "≤ 1.5"),
+)
+"""The drone's figures of the benchmarks' run (docs/drone.md, "Speed")."""
+
+
+def _benchmarks(root: Path, rows=None) -> str:
     path = root / "benchmarks" / "results.json"
     if not path.exists():
         raise RenderError(f"{path} is missing: run `python benchmarks/run.py --json {path}`")
     data = json.loads(path.read_text())
     figures = data["figures"]
     lines = ["| figure | what | measured | target |", "|---|---|---|---|"]
-    for key, what, target in BENCHMARKS:
+    for key, what, target in rows or BENCHMARKS:
         if key in figures:
             lines.append(f"| `{key}` | {what} | {figures[key]:.3g} | {target or '—'} |")
     env = data["environment"]
@@ -560,6 +575,7 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
     out["drone.seeds"] = lambda: _over_seeds("drone", root)
     out["racing.seeds"] = lambda: _race_over_seeds(root)
     out["benchmarks.table"] = lambda: _benchmarks(root)
+    out["benchmarks.drone"] = lambda: _benchmarks(root, DRONE_BENCHMARKS)
     for path in sorted((root / "results").glob("*-control-seeds.json")):
         out[f"control.{path.stem}"] = lambda n=path.stem: _control_over_seeds(n, root)
     for folder in sorted((root / "results").glob("*/seed_0")):  # a sweep per seed
