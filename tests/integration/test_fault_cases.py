@@ -320,3 +320,15 @@ def test_evaluate_measures_improvements_against_a_present_baseline(runner, pendu
     _one_line_error(runner.invoke(main, ["evaluate", "--data", str(pendulum_data), str(hyper),
                                          "--reference", "nope"]), "--reference nope")
     assert os.path.exists(const / "best.eqx")
+
+
+def test_improve_over_seeds_of_a_one_seed_folder_names_the_folder_it_needs(runner, tmp_path):
+    run = tmp_path / "quick"
+    (run / "data").mkdir(parents=True)
+    (run / "runs" / "hyperpm").mkdir(parents=True)
+    result = runner.invoke(main, ["improve", "pendulum", "--run", str(run), "--seeds", "0,1",
+                                  "--controllers", "hyperpm", "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    assert f"--run {run}: no seed_0 folder" in result.output
+    assert "reproduce --seeds" in result.output
+    assert not (tmp_path / "out").exists()  # nothing written

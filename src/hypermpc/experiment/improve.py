@@ -249,6 +249,10 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
 
 
 def _check_run(plan: _Plan, settings: ImproveSettings) -> None:
+    if plan.prefix and not plan.run.is_dir():
+        raise ConfigError(f"--run {plan.run.parent}: no {plan.run.name} folder; with --seeds "
+                          "point at a `hypermpc reproduce --seeds` output folder (its "
+                          "seed_S/runs and data)")
     if not plan.original.exists():
         raise ConfigError(f"--run {plan.run}: no data folder; point at a `hypermpc reproduce` "
                           "output folder or give --data")
