@@ -387,7 +387,9 @@ def _improve_over_seeds(name: str, root: Path) -> str:
                 return stats([r["rounds"][k].get(section, {}).get(n, {}).get("error_mean")
                               for r in runs], ".3g")
 
-            lines.append(f"| `{n}` | {k} | {stats(of('cost_mean'), '.0f')} | "
+            costs = [c for c in of("cost_mean") if c is not None]
+            cost_spec = ".0f" if costs and abs(np.mean(costs)) >= 100 else ".3g"
+            lines.append(f"| `{n}` | {k} | {stats(of('cost_mean'), cost_spec)} | "
                          f"{stats(of('success_rate', 100), '.0f')} % | "
                          f"{stats(of('solver_failure_rate', 100), '.0f')} % | "
                          f"{error('prediction')} | {error('closed_loop')} |")
@@ -398,6 +400,33 @@ def _improve_over_seeds(name: str, root: Path) -> str:
         "controls; held-out cost on the task's own initial conditions, the test error on the "
         "original test split, the closed-loop error on the held-out loop's own data"
         + ("; mean ± std across the seeds" if len(runs) > 1 else "") + f" (`results/{name}/`).")
+
+
+def _improve_theta(name: str, root: Path) -> str:
+    """``results/<name>/seed_*/improve.json``'s ``theta_const``: every improved run's
+    constant parameters per round, mean ± std across the seeds."""
+    files = sorted((root / "results" / name).glob("seed_*/improve.json"))
+    runs = [json.loads(f.read_text()) for f in files]
+    names = runs[0]["settings"]["controllers"]
+    params = list(dict.fromkeys(p for r in runs for row in r["rounds"]
+                                for t in row.get("theta_const", {}).values() for p in t))
+    if not params:
+        raise RenderError(f"results/{name}: no theta_const recorded")
+    lines = ["| controller | round | " + " | ".join(f"`{p}`" for p in params) + " |",
+             "|---|---|" + "---|" * len(params)]
+    for n in names:
+        for k in range(len(runs[0]["rounds"])):
+            cells = []
+            for p in params:
+                v = [r["rounds"][k].get("theta_const", {}).get(n, {}).get(p) for r in runs]
+                v = [x for x in v if x is not None]
+                cells.append("—" if not v else f"{np.mean(v):.3g}" if len(v) == 1
+                             else f"{np.mean(v):.3g} ± {np.std(v):.2g}")
+            lines.append(f"| `{n}` | {k} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + (
+        "\n\nEach round's runs' constant parameters (θ_const: what HyperPM's trajectory is "
+        "anchored to), mean ± std across the training seeds "
+        f"{', '.join(f.parent.name.removeprefix('seed_') for f in files)} (`results/{name}/`).")
 
 
 def record_control(root: Path, name: str, folder: Path, command: str,
@@ -582,6 +611,7 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
         name = folder.parent.name
         if (folder / "improve.json").exists():
             out[f"improve.{name}"] = lambda name=name: _improve_over_seeds(name, root)
+            out[f"improve-theta.{name}"] = lambda name=name: _improve_theta(name, root)
         else:
             out[f"sweep.{name}"] = lambda name=name: _sweep_over_seeds(name, root)
     for s in SYSTEMS:

@@ -130,6 +130,14 @@ def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbe
         assert all(np.isfinite(v["error_mean"]) and v["error_mean"] > 0
                    for v in row["closed_loop"].values())
     assert (rounds / "round_0" / "held_out" / "hyperpm" / "planned.npz").is_file()
+    # and their constant parameters are recorded by name: round 0's are the offline runs'
+    params = json.loads((out / "runs" / "const_l" / "config.json").read_text())[
+        "model_signature"]["parameters"]
+    for row in results["rounds"]:
+        assert {n: list(t) for n, t in row["theta_const"].items()} == \
+            {"const_l": params, "hyperpm": params}
+    assert results["rounds"][0]["theta_const"]["const_l"] != \
+        results["rounds"][1]["theta_const"]["const_l"]  # fine-tuning moved const_l's θ
 
 
 def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
@@ -150,8 +158,9 @@ def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
     summary = json.loads((out / "improve.json").read_text())
     assert summary["seeds"] == [0, 1] and summary["settings"]["future"] == "planned"
     per_seed = [json.loads((out / f"seed_{s}" / "improve.json").read_text()) for s in (0, 1)]
+    first = next(iter(per_seed[0]["rounds"][1]["theta_const"]["hyperpm"]))
     for section, field in (("held_out", "cost_mean"), ("prediction", "error_mean"),
-                           ("closed_loop", "error_mean")):
+                           ("closed_loop", "error_mean"), ("theta_const", first)):
         for r in (0, 1):
             stat = summary["rounds"][r][section]["hyperpm"][field]
             values = [p["rounds"][r][section]["hyperpm"][field] for p in per_seed]

@@ -42,6 +42,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
+
 from hypermpc._io import atomic_write_json, atomic_write_text
 from hypermpc.data import FutureControls
 from hypermpc.errors import ConfigError
@@ -329,6 +331,8 @@ def _round(r: int, settings: ImproveSettings, outcomes: dict, plan: _Plan) -> di
         if names else {}
     prediction = {n: {"error_mean": float(row["metrics"].error_mean)}
                   for n, row in zip(names, evaluated.values(), strict=True)}
+    theta = {n: theta_const(row["predictor"], row["config"])
+             for n, row in zip(names, evaluated.values(), strict=True)}
     closed_loop = {}  # each run on the data of its own held-out closed loop
     for n in names:
         if n not in held:
@@ -344,22 +348,34 @@ def _round(r: int, settings: ImproveSettings, outcomes: dict, plan: _Plan) -> di
         if o is not None and o.ok:
             logged[n] = {"cost_mean": o.result["summary"]["cost_mean"]}
     return {"round": r, "held_out": held, "prediction": prediction,
-            "closed_loop": closed_loop, "training_loop": logged}
+            "closed_loop": closed_loop, "training_loop": logged, "theta_const": theta}
+
+
+def theta_const(predictor, config) -> dict[str, float]:
+    """A run's constant parameters by name: what a constant model holds, what HyperPM's
+    trajectory is anchored to (``θ = θ_const·(1 + Δ_max·tanh(·))``), what the residual and
+    history models start from — the first thing fine-tuning on closed-loop data can move
+    away from the physics."""
+    values = np.asarray(predictor.theta_const, dtype=float)
+    return dict(zip(config.model_signature["parameters"], map(float, values), strict=True))
 
 
 def _across(per_seed: dict[int, dict], seeds: list[int], settings: ImproveSettings
             ) -> list[dict]:
     """The rounds of every seed as one: each number's mean and std across seeds."""
     sections = {"held_out": _HELD_OUT, "prediction": ("error_mean",),
-                "closed_loop": ("error_mean",), "training_loop": ("cost_mean",)}
+                "closed_loop": ("error_mean",), "training_loop": ("cost_mean",),
+                "theta_const": None}  # None: every field the rows have
     out = []
     for r in range(settings.rounds + 1):
         rows = [per_seed[s]["rounds"][r] for s in seeds]
         row: dict = {"round": r}
         for key, fields in sections.items():
-            names = [n for n in settings.controllers if any(n in x[key] for x in rows)]
+            names = [n for n in settings.controllers if any(n in x.get(key, {}) for x in rows)]
             row[key] = {n: {f: across_seeds([x[key].get(n, {}).get(f) for x in rows], seeds)
-                            for f in fields} for n in names}
+                            for f in fields or dict.fromkeys(
+                                f for x in rows for f in x[key].get(n, {}))}
+                        for n in names}
         out.append(row)
     return out
 
