@@ -38,15 +38,16 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from hypermpc._io import atomic_write_json, atomic_write_text
+from hypermpc._io import atomic_write_json
 from hypermpc.data import FutureControls
 from hypermpc.errors import ConfigError
+from hypermpc.experiment.improve_report import render_improve, render_improve_seeds, write
 from hypermpc.experiment.job_functions import ControlJob, TrainJob, control_job, train_job
 from hypermpc.experiment.jobs import Job
 from hypermpc.experiment.seeds import across_seeds, prefixed
@@ -232,7 +233,7 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
                    "rounds": [_round(r, settings, mine, plan) for r in range(settings.rounds + 1)],
                    "failed_jobs": {n: o.error for n, o in mine.items() if not o.ok},
                    "timing": {"total_s": time.perf_counter() - t0}}
-        _write(plan.out, results, settings.controllers,
+        write(plan.out, results, settings.controllers,
                f"{system.name}, task {decl.name!r}: held-out cost by round", render_improve)
         per_seed[plan.seed] = results
     if seeds is None:
@@ -244,7 +245,7 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
                "failed_jobs": {f"seed_{s}/{n}": e for s, p in per_seed.items()
                                for n, e in p["failed_jobs"].items()},
                "timing": {"total_s": time.perf_counter() - t0}}
-    _write(out, summary, settings.controllers,
+    write(out, summary, settings.controllers,
            f"{system.name}, task {decl.name!r}: held-out cost by round, seeds {seeds}",
            render_improve_seeds, spread=True)
     return summary
@@ -299,26 +300,6 @@ def _jobs(system, preset, decl, plan: _Plan, settings: ImproveSettings, episodes
                 weights_from=str(plan.run_of(r, name)), future=settings.future),),
                 after=(f"merge:{r + 1}:{name}",), cost=50.0))
     return jobs
-
-
-def _write(out: Path, results: dict, controllers, title: str, render: Callable,
-           spread: bool = False) -> None:
-    from hypermpc.evaluation.figures import plot_cost_by_round
-
-    atomic_write_json(out / "improve.json", results)
-    rounds = results["rounds"]
-    if spread:  # the figure's lines: the means, their band the spread across seeds
-        rounds = [{"round": r["round"], "held_out": {
-            n: {"cost_mean": m["cost_mean"]["mean"], "cost_std": m["cost_mean"]["std"],
-                "success_rate": m["success_rate"]["mean"]}
-            for n, m in r["held_out"].items() if m["cost_mean"]["mean"] is not None},
-            "closed_loop": {
-            n: {"error_mean": m["error_mean"]["mean"], "error_std": m["error_mean"]["std"]}
-            for n, m in r["closed_loop"].items() if m["error_mean"]["mean"] is not None}}
-            for r in rounds]
-    plot_cost_by_round(out / "cost_by_round.png", rounds, controllers, title=title,
-                       spread="training seeds" if spread else "episodes")
-    atomic_write_text(out / "report.md", render(results))
 
 
 def _round(r: int, settings: ImproveSettings, outcomes: dict, plan: _Plan) -> dict:
@@ -378,76 +359,3 @@ def _across(per_seed: dict[int, dict], seeds: list[int], settings: ImproveSettin
                         for n in names}
         out.append(row)
     return out
-
-
-def _closing(results: dict) -> list[str]:
-    lines = []
-    if results["failed_jobs"]:
-        lines += ["", "Failed jobs: " + "; ".join(f"`{n}`: {e}"
-                                                  for n, e in results["failed_jobs"].items())]
-    return lines + ["", "![held-out cost by round](cost_by_round.png)", "",
-                    f"Total {results['timing']['total_s']:.0f} s. Raw numbers: "
-                    "`improve.json`.", ""]
-
-
-def _intro(results: dict, spread: str) -> list[str]:
-    s = results["settings"]
-    return [f"Task `{results['task']}`; {s['episodes']} closed-loop episodes per controller "
-            "and round from training initial conditions, fine-tuning on the "
-            f"{s['future']} controls"
-            + (f", each logged episode {s['log_weight']}×" if s.get("log_weight", 1) > 1 else "")
-            + "; held-out: the preset's initial conditions. Per round "
-            "and controller: the held-out cost mean (success, episodes with a failed solve), "
-            "the error on the original data's test split (*test*) and on the data of the "
-            f"held-out closed loop itself (*closed loop*){spread}.", ""]
-
-
-def render_improve(results: dict) -> str:
-    """``report.md`` of an ``improve`` run: per round and controller the held-out cost,
-    success and failed solves, the error on the original test split and on the held-out
-    closed loop's data."""
-    names = results["settings"]["controllers"]
-    lines = [f"# {results['system']} — learning from the closed loop ({results['preset']} "
-             f"preset, training seed {results.get('seed', 0)})", "", *_intro(results, ""),
-             "| round | " + " | ".join(f"`{n}` cost | test | closed loop" for n in names)
-             + " |", "|---|" + "---|---|---|" * len(names)]
-    for row in results["rounds"]:
-        cells = []
-        for n in names:
-            m, p = row["held_out"].get(n), row["prediction"].get(n)
-            c = row.get("closed_loop", {}).get(n)
-            cells.append("—" if m is None else f"{m['cost_mean']:.4g} "
-                         f"({100 * m['success_rate']:.0f} %, "
-                         f"{100 * m['solver_failure_rate']:.0f} %)")
-            cells += ["—" if v is None else f"{v['error_mean']:.4g}" for v in (p, c)]
-        lines.append(f"| {row['round']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines + _closing(results))
-
-
-def render_improve_seeds(results: dict) -> str:
-    """``report.md`` of ``improve --seeds``: the numbers of :func:`render_improve` as mean
-    ± std across the training seeds."""
-    names = results["settings"]["controllers"]
-
-    def pm(stat: dict | None, fmt: str = ".4g", scale: float = 1.0) -> str:
-        if stat is None or stat["mean"] is None:
-            return "—"
-        spread = ".2g" if fmt.endswith("g") else fmt
-        return f"{scale * stat['mean']:{fmt}} ± {scale * stat['std']:{spread}}"
-
-    lines = [f"# {results['system']} — learning from the closed loop ({results['preset']} "
-             f"preset, training seeds {', '.join(map(str, results['seeds']))})", "",
-             *_intro(results, "; mean ± std across the training seeds, each seed's own "
-                     "report in `seed_S/`"),
-             "| round | controller | cost | success [%] | failed solves [%] | test | "
-             "closed loop |", "|---|---|---|---|---|---|---|"]
-    for row in results["rounds"]:
-        for n in names:
-            m = row["held_out"].get(n, {})
-            lines.append(
-                f"| {row['round']} | `{n}` | {pm(m.get('cost_mean'))} | "
-                f"{pm(m.get('success_rate'), '.0f', 100)} | "
-                f"{pm(m.get('solver_failure_rate'), '.0f', 100)} | "
-                f"{pm(row['prediction'].get(n, {}).get('error_mean'))} | "
-                f"{pm(row['closed_loop'].get(n, {}).get('error_mean'))} |")
-    return "\n".join(lines + _closing(results))
