@@ -356,6 +356,17 @@ def _race_over_seeds(root: Path) -> str:
                                f"(`{path.relative_to(root)}`).")
 
 
+def _values_mean_std(values, spec: str, std_spec: str | None = None) -> str:
+    """``mean ± std`` of the numbers among ``values`` (None: a seed without it); one number
+    alone, "—" for none."""
+    values = [v for v in values if v is not None]
+    if not values:
+        return "—"
+    if len(values) == 1:  # one seed: its value, no spread
+        return f"{values[0]:{spec}}"
+    return f"{np.mean(values):{spec}} ± {np.std(values):{std_spec or spec}}"
+
+
 def _improve_over_seeds(name: str, root: Path) -> str:
     """``results/<name>/seed_*/improve.json`` (``hypermpc improve``, per training seed or
     ``--seeds``): per round and controller the held-out cost, success and failed solves, the
@@ -366,14 +377,7 @@ def _improve_over_seeds(name: str, root: Path) -> str:
     seeds = [f.parent.name.removeprefix("seed_") for f in files]
     names = runs[0]["settings"]["controllers"]
 
-    def stats(values, spec: str) -> str:
-        values = [v for v in values if v is not None]
-        if not values:
-            return "—"
-        if len(values) == 1:  # one seed: its value, no spread
-            return f"{values[0]:{spec}}"
-        return f"{np.mean(values):{spec}} ± {np.std(values):{spec}}"
-
+    stats = _values_mean_std
     lines = ["| controller | round | held-out cost | success | failed solves | test error | "
              "closed-loop error |", "|---|---|---|---|---|---|---|"]
     for n in names:
@@ -416,12 +420,8 @@ def _improve_theta(name: str, root: Path) -> str:
              "|---|---|" + "---|" * len(params)]
     for n in names:
         for k in range(len(runs[0]["rounds"])):
-            cells = []
-            for p in params:
-                v = [r["rounds"][k].get("theta_const", {}).get(n, {}).get(p) for r in runs]
-                v = [x for x in v if x is not None]
-                cells.append("—" if not v else f"{np.mean(v):.3g}" if len(v) == 1
-                             else f"{np.mean(v):.3g} ± {np.std(v):.2g}")
+            cells = [_values_mean_std([r["rounds"][k].get("theta_const", {}).get(n, {}).get(p)
+                                for r in runs], ".3g", ".2g") for p in params]
             lines.append(f"| `{n}` | {k} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + (
         "\n\nEach round's runs' constant parameters (θ_const: what HyperPM's trajectory is "

@@ -291,7 +291,7 @@ def concat_windows(parts: Sequence[Windows]) -> Windows:
                 p.states.shape[2] != first.states.shape[2] or \
                 p.controls.shape[2] != first.controls.shape[2]:
             raise DataError("concat_windows: the parts have other windows or channels")
-    offsets = np.cumsum([0] + [int(p.episode.max()) + 1 if len(p) else 0 for p in parts[:-1]])
+    offsets = np.cumsum([0] + [int(p.episode.max()) + 1 for p in parts[:-1]])
 
     def cat(get):
         return np.concatenate([get(p) for p in parts])

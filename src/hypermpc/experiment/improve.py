@@ -234,7 +234,7 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
                    "failed_jobs": {n: o.error for n, o in mine.items() if not o.ok},
                    "timing": {"total_s": time.perf_counter() - t0}}
         write(plan.out, results, settings.controllers,
-               f"{system.name}, task {decl.name!r}: held-out cost by round", render_improve)
+              f"{system.name}, task {decl.name!r}: held-out cost by round", render_improve)
         per_seed[plan.seed] = results
     if seeds is None:
         return per_seed[0]
@@ -246,8 +246,8 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
                                for n, e in p["failed_jobs"].items()},
                "timing": {"total_s": time.perf_counter() - t0}}
     write(out, summary, settings.controllers,
-           f"{system.name}, task {decl.name!r}: held-out cost by round, seeds {seeds}",
-           render_improve_seeds, spread=True)
+          f"{system.name}, task {decl.name!r}: held-out cost by round, seeds {seeds}",
+          render_improve_seeds, spread=True)
     return summary
 
 

@@ -193,9 +193,10 @@ def train_run(system: System, predictor_name: str, data_path: str | Path,
         weights_from: a trained run of the same predictor whose weights, θ and input
             normalisation this run starts from (fine-tuning on other data, e.g. closed-loop
             episodes); ``init_run`` is then not used.
-        future: the controls the training windows' horizon holds (the planned ones need
-            every training episode's :attr:`~hypermpc.data.Episode.planned`); validation
-            stays on the applied ones, what the predictor is measured by.
+        future: the controls the training windows' horizon holds (planned: the plans of
+            the episodes that have them, :attr:`~hypermpc.data.Episode.planned`, and the
+            applied controls of the others); validation stays on the applied ones, what
+            the predictor is measured by.
 
     Raises:
         DataError: the data cannot be loaded.
