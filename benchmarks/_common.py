@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import datetime
+import json
+import os
+import subprocess
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -19,6 +24,22 @@ def paper_hyperpm(seed: int = 0):
     normaliser = HistoryNormaliser.fit(PENDULUM, np.array([[0.0, 20.0]]), np.array([[1.0]]))
     return build_predictor(PAPER.spec("hyperpm"), PENDULUM, normaliser, horizon=HORIZON,
                            key=jax.random.PRNGKey(seed))
+
+
+def write_results(path: Path, figures: dict) -> None:
+    """``figures`` with the machine, the versions, the commit and the date, as JSON."""
+    from hypermpc._env import environment
+
+    try:
+        commit = subprocess.run(["git", "-C", str(Path(__file__).resolve().parent), "rev-parse",
+                                 "HEAD"], capture_output=True, text=True, check=True
+                                ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = None
+    Path(path).write_text(json.dumps({
+        "figures": figures, "environment": environment(), "cpu_count": os.cpu_count(),
+        "commit": commit,
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d")}, indent=1) + "\n")
 
 
 def random_windows(n: int, seed: int = 0):

@@ -26,7 +26,9 @@ reinstalled at our version; the project's environment is never touched. acados' 
 there (``_acados_child.py``) and needs a C compiler. When acados cannot be installed or run
 the script prints ``acados unavailable: <reason>`` and our figures alone.
 
-Usage: ``python benchmarks/acados_compare.py [--repeats 200]``; prints one JSON line.
+Usage: ``python benchmarks/acados_compare.py [--repeats 200] [--cases n80,racing] [--json
+FILE]``; prints one JSON line (``benchmarks/acados_compare.json`` is its ``--json`` file,
+committed).
 """
 
 from __future__ import annotations
@@ -46,12 +48,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _common import write_results  # noqa: E402
 from drone_mpc import _reference as drone_reference  # noqa: E402
 from drone_mpc import _Task as DroneTask  # noqa: E402
 from mpc import X0, X_REF, Q, R, pendulum_ocp  # noqa: E402
 
 from hypermpc.models import PENDULUM_MPC, QUADROTOR  # noqa: E402
 from hypermpc.mpc import OCP, build_solver, graded_intervals  # noqa: E402
+from hypermpc.mpc.solver import Plan  # noqa: E402
 from hypermpc.systems.drone.tracking import TrackingConfig  # noqa: E402
 
 WARMUP = 10
@@ -114,17 +118,28 @@ def acados_python() -> tuple[str, dict]:
 
 
 class Case:
-    """One OCP both solvers get, with its closed loop's initial state, θ and references."""
+    """One OCP both solvers get, with its closed loop's initial state, θ and references.
+
+    A least-squares case gives the weights ``q``, ``r``, ``q_terminal``; a general one
+    (``general=True``: the racing MPC) the OCP's own cost functions, which acados gets as
+    its external cost with our Hessian (the exact one of the stage cost, Gauss–Newton of
+    its residual, plus the regularisation) as a custom Hessian. ``spread``: each step's
+    stage-wise θ is the nominal one times a uniform draw in ``1 ± spread`` (the parameters
+    in ``fixed`` kept nominal); ``options``: our solver's settings, which acados is given
+    too (the regularisation and the step length); ``guess``: both solvers' first guess.
+    """
 
     def __init__(self, ocp: OCP, x0, theta_nominal, q, r, q_terminal, steps: int, *,
-                 x_ref=None, references=None, u_ref=None, random_theta: bool = True):
+                 x_ref=None, references=None, u_ref=None, spread: float = 0.2,
+                 fixed: tuple[int, ...] = (), options=None, guess=None, general=False):
         self.ocp, self.x0, self.nominal = ocp, np.asarray(x0, float), np.asarray(theta_nominal)
         self.q, self.r, self.q_terminal = q, r, q_terminal
         self.x_ref, self.references, self.u_ref = x_ref, references, u_ref
+        self.options, self.guess, self.general = dict(options or {}), guess, general
         rng = np.random.default_rng(0)
         shape = (steps, ocp.n_nodes, self.nominal.size)
-        self.draws = (self.nominal * rng.uniform(0.8, 1.2, shape) if random_theta
-                      else np.broadcast_to(self.nominal, shape).copy())
+        self.draws = self.nominal * rng.uniform(1 - spread, 1 + spread, shape)
+        self.draws[..., list(fixed)] = self.nominal[list(fixed)]
 
     def reference(self, step: int):
         return self.x_ref if self.references is None else self.references[step]
@@ -153,8 +168,34 @@ def cases(steps: int) -> dict[str, Case]:
         drone, [0, 0, 2.0, 1] + [0.0] * 9, QUADROTOR.nominal, config.dt * np.diag(config.q),
         config.dt * config.r * np.eye(4), np.diag(config.q), steps,
         references=np.stack([drone_reference(drone, k) for k in range(steps)]),
-        u_ref=np.full(4, hover), random_theta=False)
+        u_ref=np.full(4, hover), spread=0.0)
+    out["racing"] = _racing_case(steps)
     return out
+
+
+def _racing_case(steps: int) -> Case:
+    """The race's OCP (``benchmarks/racing_mpc.py``: N = 80, the authors' cost, soft track
+    bounds, the task's regularisation and step length) round a circle of radius 2 m
+    (κ = 0.5 at every stage) whose bounds are the OCP's box; the single-track parameters
+    are drawn ±5 % per stage and step (HyperPM's stage-wise θ), κ held."""
+    from racing_mpc import _track
+
+    from hypermpc.models.car import SINGLE_TRACK
+    from hypermpc.systems.racing.race import Race, RaceConfig
+
+    task = Race(RaceConfig(tracks=(_track(),)))
+    ocp = task.ocp(SINGLE_TRACK)
+    nominal = np.append(SINGLE_TRACK.nominal, 0.5)
+    x0 = np.array([0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 2.0, 0.0])
+    reference = np.zeros((ocp.n_nodes + 1, ocp.nx))
+    reference[:, 1:3] = ocp.x_upper[1]
+    options = task.solver_options()
+    guess = task.initial_guess(x0)
+    return Case(ocp, x0, nominal, None, None, None, steps,
+                references=np.broadcast_to(reference, (steps, *reference.shape)),
+                spread=0.05, fixed=(nominal.size - 1,), general=True, guess=(guess.x, guess.u),
+                options={"hessian_regularisation": options.hessian_regularisation,
+                         "step_length": options.step_length})
 
 
 INTERFACES = ("direct", "casadi")
@@ -165,8 +206,9 @@ INTERFACES = ("direct", "casadi")
 def ours(case: Case, interface: str = "direct") -> dict:
     """Our closed loop: step times (ms) and states."""
     ocp = case.ocp
-    solver = build_solver(ocp, "rti", qp_interface=interface)
-    x, plan, times, failures, states = case.x0.copy(), None, [], 0, [case.x0.copy()]
+    solver = build_solver(ocp, "rti", qp_interface=interface, **case.options)
+    plan = None if case.guess is None else Plan(*case.guess)
+    x, times, failures, states = case.x0.copy(), [], 0, [case.x0.copy()]
     for step, theta in enumerate(case.draws):
         start = time.perf_counter()
         plan, status = solver.solve(x, theta, case.reference(step), warm_start=plan)
@@ -191,14 +233,19 @@ def problem_file(name: str, case: Case, folder: Path) -> Path:
 
     bx, bu = bounded(ocp.x_lower, ocp.x_upper), bounded(ocp.u_lower, ocp.u_upper)
     problem = {"name": name, "dynamics": f.serialize(), "intervals": ocp.intervals.tolist(),
-               "x0": case.x0.tolist(), "Q": np.asarray(case.q).tolist(),
-               "R": np.asarray(case.r).tolist(), "Q_terminal": np.asarray(case.q_terminal).tolist(),
-               "bounded_states": bx, "x_lower": ocp.x_lower[bx].tolist(),
+               "x0": case.x0.tolist(), "bounded_states": bx, "x_lower": ocp.x_lower[bx].tolist(),
                "x_upper": ocp.x_upper[bx].tolist(), "bounded_controls": bu,
                "u_lower": ocp.u_lower[bu].tolist(), "u_upper": ocp.u_upper[bu].tolist(),
                "soft": bool(ocp.n_soft), "soft_l1": ocp.soft_l1, "soft_l2": ocp.soft_l2,
                "theta_nominal": case.nominal.tolist(), "theta_draws": case.draws.tolist(),
-               "warmup": WARMUP, "variants": list(VARIANTS)}
+               "warmup": WARMUP, "variants": list(VARIANTS), **case.options}
+    if case.general:
+        problem.update(_cost_functions(ocp))
+    else:
+        problem.update({k: np.asarray(v).tolist() for k, v in (
+            ("Q", case.q), ("R", case.r), ("Q_terminal", case.q_terminal))})
+    if case.guess is not None:
+        problem["guess_x"], problem["guess_u"] = (np.asarray(g).tolist() for g in case.guess)
     if case.u_ref is not None:
         problem["u_ref"] = np.asarray(case.u_ref).tolist()
     if case.references is None:
@@ -210,10 +257,27 @@ def problem_file(name: str, case: Case, folder: Path) -> Path:
     return path
 
 
-def run(repeats: int = 200) -> dict:
-    """All figures as a flat dict (ms), acados' when it is available."""
+def _cost_functions(ocp: OCP) -> dict:
+    """The OCP's stage cost ``ℓ(x, u, r)``, residual ``e(x, u, r)`` and terminal cost
+    ``ℓ_N(x, r)`` as serialised CasADi functions (per stage, not per second)."""
+    if ocp.cost_per_second:
+        raise ValueError("the external-cost comparison takes a cost per stage")
+    x, u, r = ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu), ca.SX.sym("r", ocp.nx)
+    e, _ = ocp.residual_terms(x, u, r)
+    return {"stage_cost": ca.Function("l", [x, u, r], [ocp.stage_cost(x, u, r)]).serialize(),
+            "residual": ca.Function("e", [x, u, r], [e]).serialize(),
+            "terminal_cost": ca.Function("l_n", [x, r], [ocp.terminal_cost(x, r)]).serialize()}
+
+
+def run(repeats: int = 200, only: tuple[str, ...] = ()) -> dict:
+    """All figures as a flat dict (ms), acados' when it is available (``only``: these
+    cases, default all)."""
     results: dict = {"acados_compare_repeats": repeats}
     todo = cases(WARMUP + repeats)
+    unknown = set(only) - set(todo)
+    if unknown:
+        raise SystemExit(f"--cases: no case {sorted(unknown)}; choose from {sorted(todo)}")
+    todo = {k: v for k, v in todo.items() if not only or k in only}
     first = {(name, i): ours(case, i) for name, case in todo.items() for i in INTERFACES}
     try:
         python, env = acados_python()
@@ -273,8 +337,13 @@ def run(repeats: int = 200) -> dict:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=200, help="timed closed-loop steps")
+    parser.add_argument("--cases", default="", help="comma-separated cases (default all)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here "
+                        "with the machine, the versions, the commit and the date")
     args = parser.parse_args()
-    figures = run(args.repeats)
+    figures = run(args.repeats, tuple(c for c in args.cases.split(",") if c))
+    if args.json is not None:
+        write_results(args.json, figures)
     for key, value in figures.items():
         if "ratio" in key or "best_variant" in key:
             print(f"{key}: {value if isinstance(value, str) else round(value, 3)}")

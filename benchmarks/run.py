@@ -9,11 +9,8 @@ renders the table of ``benchmarks/README.md`` from it).
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
 import platform
-import subprocess
 import sys
 from pathlib import Path
 
@@ -28,20 +25,11 @@ import mpc  # noqa: E402
 import racing_mpc  # noqa: E402
 import swingup_mpc  # noqa: E402
 import train_step  # noqa: E402
-
-from hypermpc._env import environment  # noqa: E402
+from _common import write_results  # noqa: E402
 
 MODULES = (("train_step", train_step), ("inference", inference), ("datagen", datagen),
            ("mpc", mpc), ("swingup_mpc", swingup_mpc), ("drone_datagen", drone_datagen),
            ("drone_mpc", drone_mpc), ("racing_mpc", racing_mpc))
-
-
-def _commit() -> str | None:
-    try:
-        return subprocess.run(["git", "-C", str(HERE), "rev-parse", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
 
 
 def main(argv=None) -> dict:
@@ -59,10 +47,7 @@ def main(argv=None) -> dict:
                                "benchmark reports with another value: give them distinct names")
         results.update(figures)
     if args.json is not None:
-        args.json.write_text(json.dumps({
-            "figures": results, "environment": environment(), "cpu_count": os.cpu_count(),
-            "commit": _commit(),
-            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d")}, indent=1) + "\n")
+        write_results(args.json, results)
     print(json.dumps(results))
     return results
 

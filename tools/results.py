@@ -591,6 +591,41 @@ def _benchmarks(root: Path, rows=None) -> str:
         f"{env['packages'].get('mujoco')}; every figure of that run is in the file.")
 
 
+ACADOS_CASES = (("n80", "pendulum, N = 80, soft torque bound"),
+                ("n80_hard", "pendulum, N = 80, hard torque bound"),
+                ("n350", "pendulum, the swing-up's N = 350"),
+                ("coarse60", "pendulum, 60 graded intervals"),
+                ("drone_n160", "drone tracking, N = 160"),
+                ("racing", "racing, N = 80 (external cost)"))
+"""``benchmarks/acados_compare.py``'s cases (key suffix, what)."""
+
+
+def _acados(root: Path) -> str:
+    path = root / "benchmarks" / "acados_compare.json"
+    if not path.exists():
+        raise RenderError(f"{path} is missing: run `python benchmarks/acados_compare.py "
+                          f"--json {path}`")
+    data = json.loads(path.read_text())
+    f = data["figures"]
+    lines = ["| case | ours, ms | acados (fastest variant), ms | ours / acados | largest "
+             "closed-loop state difference |", "|---|---|---|---|---|"]
+    for case, what in ACADOS_CASES:
+        if f"ours_step_ms_{case}" not in f:
+            continue
+        best = f.get(f"acados_best_variant_{case}")
+        theirs = (f"{f[f'acados_{best}_step_ms_{case}']:.3g} (`{best}`)" if best else "—")
+        ratio = f"{f[f'ours_over_acados_ratio_{case}']:.3g}" if best else "—"
+        dev = f"{f[f'acados_{best}_max_state_dev_{case}']:.2g}" if best else "—"
+        lines.append(f"| `{case}`: {what} | {f[f'ours_step_ms_{case}']:.3g} | {theirs} | "
+                     f"{ratio} | {dev} |")
+    env = data["environment"]
+    return "\n".join(lines) + (
+        f"\n\nMedian step over {f['acados_compare_repeats']} closed-loop steps, ours the mean of "
+        "its runs before and after acados'; one run of `python benchmarks/acados_compare.py "
+        f"--json benchmarks/acados_compare.json` on {env['machine']} "
+        f"({data.get('cpu_count', '?')} cores), CasADi {env['packages'].get('casadi')}.")
+
+
 def tables(root: Path) -> dict[str, Callable[[], str]]:
     """Block name -> function giving its markdown."""
     out = {f"{s}.prediction": (lambda s=s: _prediction(s, root))
@@ -605,6 +640,7 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
     out["racing.seeds"] = lambda: _race_over_seeds(root)
     out["benchmarks.table"] = lambda: _benchmarks(root)
     out["benchmarks.drone"] = lambda: _benchmarks(root, DRONE_BENCHMARKS)
+    out["benchmarks.acados"] = lambda: _acados(root)
     for path in sorted((root / "results").glob("*-control-seeds.json")):
         out[f"control.{path.stem}"] = lambda n=path.stem: _control_over_seeds(n, root)
     for folder in sorted((root / "results").glob("*/seed_0")):  # a sweep per seed

@@ -142,6 +142,7 @@ def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbe
 
 def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
         toy_experiment, tmp_path):
+    # (fine-tuned at another learning rate, HyperPM's anchor θ_const held)
     # a reproduce --seeds folder: seed_S/runs beside the shared data (both seeds start from
     # the same weights here; their fine-tuning seeds differ)
     run, out = tmp_path / "seeds", tmp_path / "improve"
@@ -153,7 +154,8 @@ def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
     result = CliRunner().invoke(main, [
         "improve", TOY, "--preset", "tiny", "--run", str(run), "--out", str(out),
         "--rounds", "1", "--controllers", "hyperpm", "--episodes", "2", "--epochs", "1",
-        "--seeds", "0,1", "--future", "planned", "--log-weight", "2"])
+        "--seeds", "0,1", "--future", "planned", "--log-weight", "2", "--lr", "0.002",
+        "--freeze-theta-const"])
     assert result.exit_code == 0, result.output
     summary = json.loads((out / "improve.json").read_text())
     assert summary["seeds"] == [0, 1] and summary["settings"]["future"] == "planned"
@@ -174,6 +176,9 @@ def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
         config = json.loads((out / f"seed_{s}" / "round_1" / "runs" / "hyperpm" /
                              "config.json").read_text())
         assert config["train"]["seed"] == s and config["train_future"] == "planned"
+        assert config["train"]["lr"] == 0.002 and config["train"]["freeze_theta_const"]
+        theta = [r["theta_const"]["hyperpm"] for r in per_seed[s]["rounds"]]
+        assert theta[1] == theta[0]  # the anchor held
         assert (out / f"seed_{s}" / "round_1" / "data" / "hyperpm" / "planned.npz").is_file()
         split = json.loads((out / f"seed_{s}" / "round_1" / "data" / "hyperpm" /
                             "split.json").read_text())

@@ -203,3 +203,26 @@ def test_varying_points_are_the_varying_columns_of_the_full_points(spec):
         others = np.asarray([i for i in range(model.n_params) if i not in varying], dtype=int)
         assert_close(full[:, others], np.broadcast_to(pred.theta_const[others],
                                                       (full.shape[0], others.size)), rtol=0)
+
+
+def test_freezing_theta_const_leaves_it_out_of_the_trained_arrays_and_only_it():
+    from hypermpc.errors import ConfigError
+    from hypermpc.training.core import partition
+
+    def leaves(tree):
+        return jax.tree_util.tree_leaves(tree)
+
+    model = _hyperpm()
+    trained, _ = partition(model)
+    held, rest = partition(model, freeze_theta_const=True)
+    assert len(leaves(held)) == len(leaves(trained)) - 1  # the anchor alone left out
+    assert held.raw_const is None and rest.raw_const is model.raw_const
+    assert held.upscale.weight is not None  # the networks still train
+    const = build_predictor(PredictorSpec("const_l", "long", 8), PENDULUM, NORM, horizon=H,
+                            theta_init=THETA0, key=jax.random.PRNGKey(0))
+    assert leaves(partition(const)[0]) and not leaves(partition(const, True)[0])
+    hd = build_predictor(PredictorSpec("hd_l", "long", 8,
+                                       architecture=HyperDynamicsConfig(8, 32)),
+                         PENDULUM, NORM, horizon=H, theta_init=THETA0, key=jax.random.PRNGKey(0))
+    with pytest.raises(ConfigError, match="no trained θ_const"):
+        partition(hd, freeze_theta_const=True)

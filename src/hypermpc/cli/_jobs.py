@@ -249,6 +249,11 @@ def _improve_params(system) -> list[click.Parameter]:
 @click.option("--log-weight", type=click.IntRange(min=1), default=1, show_default=True,
               help="Copies of each logged episode in the fine-tuning data (1: every window "
               "counts the same, original or logged).")
+@click.option("--lr", type=float, default=None,
+              help="The fine-tuning's learning rate [default: the preset's].")
+@click.option("--freeze-theta-const", is_flag=True,
+              help="Hold each run's θ_const (HyperPM's anchor) at the offline run's values; "
+              "only the networks are fine-tuned.")
 @click.option("--seeds", default=None, metavar="S1,S2,...",
               help="Improve each training seed of a `reproduce --seeds` folder (--run; its "
               "seed_S runs, its data) with fine-tuning seed S into OUT/seed_S; "
@@ -257,7 +262,8 @@ def _improve_params(system) -> list[click.Parameter]:
 @click.pass_context
 @_user_errors
 def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episodes, epochs,
-            future, log_weight, seeds, workers, executor, address, preset, task):
+            future, log_weight, lr, freeze_theta_const, seeds, workers, executor, address,
+            preset, task):
     """Rounds of learning from the closed loop: log each controller's own episodes, add
     them to the data, fine-tune, evaluate on held-out initial conditions."""
     from pathlib import Path
@@ -268,7 +274,8 @@ def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episod
     names = tuple(n.strip() for n in controllers.split(",") if n.strip())
     settings = ImproveSettings(rounds=rounds, controllers=names, episodes=episodes,
                                epochs=epochs, task=task, future=future,
-                               log_weight=log_weight)
+                               log_weight=log_weight, lr=lr,
+                               freeze_theta_const=freeze_theta_const)
     seed_list = _int_list(seeds, "--seeds") if seeds is not None else None
     out = _writable_folder(out_dir)
     with _pool(workers, executor, address) as pool:

@@ -11,7 +11,8 @@ HyperPM is trained on data of one policy and deployed under another, the MPC. Ea
    closed-loop share grows with the rounds (``log_weight`` copies of each logged episode
    weigh the logs more);
 3. the run is fine-tuned from its current weights, θ and input normalisation
-   (``train --weights-from``) for ``epochs`` epochs;
+   (``train --weights-from``) for ``epochs`` epochs (at the preset's learning rate or
+   ``lr``; with ``freeze_theta_const`` the anchor θ_const stays the offline run's);
 4. every round's runs (round 0: the offline ones) drive the *held-out* initial conditions
    (the preset's seed) and are evaluated on the original test split and on the data of
    that held-out closed loop (what the predictor meets in deployment: the diagnosis when
@@ -75,6 +76,10 @@ class ImproveSettings:
             plans the predictor was given.
         log_weight: how many times each logged episode enters the training set (the mix:
             1 counts every window the same, original or logged).
+        lr: the fine-tuning's learning rate (None: the preset's; its schedule restarts
+            every round).
+        freeze_theta_const: hold each run's θ_const at the offline run's values (HyperPM's
+            anchor; a constant model then keeps its θ and only its validation is new).
     """
 
     rounds: int = 3
@@ -84,6 +89,8 @@ class ImproveSettings:
     task: str | None = None
     future: FutureControls = FutureControls.APPLIED
     log_weight: int = 1
+    lr: float | None = None
+    freeze_theta_const: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rounds, int) and self.rounds >= 1):
@@ -96,6 +103,8 @@ class ImproveSettings:
             raise ConfigError(f"--log-weight must be an integer >= 1, got {self.log_weight!r}")
         if not self.controllers:
             raise ConfigError("--controllers: give at least one predictor")
+        if self.lr is not None and not self.lr > 0:
+            raise ConfigError(f"--lr must be > 0, got {self.lr!r}")
         try:
             object.__setattr__(self, "future", FutureControls(self.future))
         except ValueError:
@@ -156,6 +165,16 @@ def merge_job(job: MergeJob) -> str:
     atomic_write_json(split_file, {"train": [*split["train"], *added], "val": split["val"],
                                    "test": split["test"]})
     return str(split_file)
+
+
+def _fine_tuning(settings: ImproveSettings) -> dict | None:
+    """The fine-tuning's settings that differ from the preset's (a run's override)."""
+    out = {}
+    if settings.lr is not None:
+        out["lr"] = settings.lr
+    if settings.freeze_theta_const:
+        out["freeze_theta_const"] = True
+    return out or None
 
 
 def _epochs(preset, name: str, settings: ImproveSettings) -> int:
@@ -297,7 +316,8 @@ def _jobs(system, preset, decl, plan: _Plan, settings: ImproveSettings, episodes
                 system.ref, name, name, str(merged), str(plan.run_of(r + 1, name)),
                 preset.name, seed=plan.seed, reuse=True, epochs=_epochs(preset, name, settings),
                 split_file=str(merged / "split.json"),
-                weights_from=str(plan.run_of(r, name)), future=settings.future),),
+                weights_from=str(plan.run_of(r, name)), future=settings.future,
+                override=_fine_tuning(settings)),),
                 after=(f"merge:{r + 1}:{name}",), cost=50.0))
     return jobs
 

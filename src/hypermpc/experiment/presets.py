@@ -103,7 +103,7 @@ class Preset:
         return config
 
 
-TRAIN_FIELDS = ("lr", "weight_decay", "clip", "epochs")
+TRAIN_FIELDS = ("lr", "weight_decay", "clip", "epochs", "freeze_theta_const")
 """Optimisation settings a run may override (:func:`with_override`)."""
 WINDOW_FIELDS = ("history",)
 """Window settings of the preset a run may override (:func:`with_window`): the history

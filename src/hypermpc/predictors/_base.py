@@ -10,6 +10,7 @@ returned control points with a basis matrix (:func:`hypermpc.bspline.basis_matri
 from __future__ import annotations
 
 import abc
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -208,7 +209,13 @@ class Predictor(eqx.Module):
     :attr:`theta_const`. :meth:`__call__` assembles the full control points from both;
     training evaluates the two halves apart so that the shared parameters (e.g. a frozen
     residual network's weights) are not copied per window and half step.
+
+    ``theta_const_field`` names the trainable array that holds :attr:`theta_const` (in the
+    unconstrained space), None where it is not one (a network's output or fixed); training
+    may hold it (``TrainConfig.freeze_theta_const``).
     """
+
+    theta_const_field: ClassVar[str | None] = None
 
     @abc.abstractmethod
     def varying_points(self, history_states: jax.Array, history_controls: jax.Array,

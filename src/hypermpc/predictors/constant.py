@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -22,6 +24,7 @@ class ConstantPredictor(Predictor):
 
     model: DynamicsModel = eqx.field(static=True)
     raw: jax.Array
+    theta_const_field: ClassVar[str | None] = "raw"
     initial_raw: Frozen
     positive: Frozen
     learnable: Frozen

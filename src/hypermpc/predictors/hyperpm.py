@@ -23,6 +23,8 @@ exactly θ_const, so the trajectory ends on it and extends past the horizon cont
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -127,6 +129,7 @@ class HyperPMPredictor(Predictor):
     hist2b: eqx.nn.Linear
     fit: Frozen
     raw_const: jax.Array
+    theta_const_field: ClassVar[str | None] = "raw_const"
     initial_raw: Frozen
     positive: Frozen
     learnable: Frozen

@@ -24,6 +24,9 @@ class TrainConfig:
         lr_schedule: ``"constant"`` (the paper) or ``"cosine"`` decay over all steps.
         seed: seed of initialisation, shuffling and noise.
         time_budget_s: stop after the epoch that exceeds this wall time (None: no limit).
+        freeze_theta_const: hold the predictor's θ_const (HyperPM's anchor, a constant
+            model's θ) at its starting values; the networks train (``improve
+            --freeze-theta-const``: fine-tuning that cannot move the anchor).
     """
 
     epochs: int
@@ -36,6 +39,7 @@ class TrainConfig:
     lr_schedule: str = "constant"
     seed: int = 0
     time_budget_s: float | None = None
+    freeze_theta_const: bool = False
 
     def __post_init__(self) -> None:
         if self.epochs < 1:

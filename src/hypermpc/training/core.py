@@ -16,6 +16,7 @@ import numpy as np
 import optax
 
 from hypermpc.bspline import basis_matrix
+from hypermpc.errors import ConfigError
 from hypermpc.integrate import rollout_batch
 from hypermpc.predictors import Predictor, trainable_filter
 
@@ -252,6 +253,19 @@ def make_eval_fn(*, basis: np.ndarray, dt: float, n_steps: int, weights: np.ndar
     return evaluate
 
 
-def partition(predictor: Predictor):
-    """Split a predictor into trainable arrays and the rest."""
-    return eqx.partition(predictor, trainable_filter(predictor))
+def partition(predictor: Predictor, freeze_theta_const: bool = False):
+    """Split a predictor into trainable arrays and the rest (with ``freeze_theta_const``,
+    its :attr:`~hypermpc.predictors.Predictor.theta_const` among the rest).
+
+    Raises:
+        ConfigError: ``freeze_theta_const`` for a predictor whose θ_const is not an array
+            of its own.
+    """
+    spec = trainable_filter(predictor)
+    if freeze_theta_const:
+        name = type(predictor).theta_const_field
+        if name is None:
+            raise ConfigError(f"freeze_theta_const: {type(predictor).__name__} has no "
+                              "trained θ_const to hold")
+        spec = eqx.tree_at(lambda tree: getattr(tree, name), spec, False)
+    return eqx.partition(predictor, spec)

@@ -193,7 +193,7 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
     steps = n_train // batch_size  # drop the last partial batch (fixed shapes, one compile)
     if config.steps_per_epoch is not None:
         steps = min(steps, config.steps_per_epoch)
-    if not jax.tree_util.tree_leaves(partition(predictor)[0]):
+    if not jax.tree_util.tree_leaves(partition(predictor, config.freeze_theta_const)[0]):
         # nothing to train (the observer): one epoch of one step, for its validation error
         config, steps = replace(config, epochs=1), 1
     optimizer = make_optimizer(config.lr, config.weight_decay, config.clip, config.clip_mode,
@@ -204,7 +204,7 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
                                                  val.states.shape[1] - 1),
                            dt=dt, n_steps=val.states.shape[1] - 1, weights=weights)
 
-    params, static = partition(predictor)
+    params, static = partition(predictor, config.freeze_theta_const)
     opt_state = optimizer.init(params)
     key = jax.random.PRNGKey(config.seed)
     rng = np.random.default_rng(config.seed)
@@ -292,7 +292,8 @@ def fit(predictor: Predictor, spec: PredictorSpec, config: TrainConfig, train: W
         if bar is not None:
             bar.close()
     if best_epoch < 0:  # diverged before the first validation: keep the initial weights
-        best_params = params if status is RunStatus.COMPLETED else partition(predictor)[0]
+        best_params = (params if status is RunStatus.COMPLETED
+                       else partition(predictor, config.freeze_theta_const)[0])
         if run_dir is not None:
             save_weights(run_dir / BEST_FILE, eqx.combine(best_params, static))
     record(status, reason)
