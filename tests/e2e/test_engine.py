@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from click.testing import CliRunner
 
@@ -142,7 +143,8 @@ def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbe
 
 def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
         toy_experiment, tmp_path):
-    # (fine-tuned at another learning rate, HyperPM's anchor θ_const held)
+    # (fine-tuned at another learning rate, HyperPM's anchor θ_const held, on 3 held-out
+    # episodes instead of the task's 2)
     # a reproduce --seeds folder: seed_S/runs beside the shared data (both seeds start from
     # the same weights here; their fine-tuning seeds differ)
     run, out = tmp_path / "seeds", tmp_path / "improve"
@@ -155,10 +157,15 @@ def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(
         "improve", TOY, "--preset", "tiny", "--run", str(run), "--out", str(out),
         "--rounds", "1", "--controllers", "hyperpm", "--episodes", "2", "--epochs", "1",
         "--seeds", "0,1", "--future", "planned", "--log-weight", "2", "--lr", "0.002",
-        "--freeze-theta-const"])
+        "--freeze-theta-const", "--held-out", "3"])
     assert result.exit_code == 0, result.output
     summary = json.loads((out / "improve.json").read_text())
     assert summary["seeds"] == [0, 1] and summary["settings"]["future"] == "planned"
+    assert summary["settings"]["held_out"] == 3
+    for s, r in ((0, 0), (1, 1)):
+        held = pd.read_parquet(out / f"seed_{s}" / f"round_{r}" / "held_out" / "hyperpm" /
+                               "episodes.parquet")
+        assert held["episode"].nunique() == 3
     per_seed = [json.loads((out / f"seed_{s}" / "improve.json").read_text()) for s in (0, 1)]
     first = next(iter(per_seed[0]["rounds"][1]["theta_const"]["hyperpm"]))
     for section, field in (("held_out", "cost_mean"), ("prediction", "error_mean"),

@@ -239,6 +239,9 @@ def _improve_params(system) -> list[click.Parameter]:
 @click.option("--episodes", type=click.IntRange(min=1), default=None,
               help="Closed-loop episodes logged per controller and round [default: the "
               "task's].")
+@click.option("--held-out", type=click.IntRange(min=1), default=None,
+              help="Held-out episodes each round's runs drive, from the task's own seed "
+              "[default: the task's number, so round 0 is reproduce's closed loop].")
 @click.option("--epochs", type=click.IntRange(min=1), default=None,
               help="Fine-tuning epochs per round [default: a quarter of the preset's].")
 @click.option("--future", type=click.Choice(["applied", "planned"]),  # FutureControls
@@ -261,9 +264,9 @@ def _improve_params(system) -> list[click.Parameter]:
 @_executor_options
 @click.pass_context
 @_user_errors
-def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episodes, epochs,
-            future, log_weight, lr, freeze_theta_const, seeds, workers, executor, address,
-            preset, task):
+def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episodes, held_out,
+            epochs, future, log_weight, lr, freeze_theta_const, seeds, workers, executor,
+            address, preset, task):
     """Rounds of learning from the closed loop: log each controller's own episodes, add
     them to the data, fine-tune, evaluate on held-out initial conditions."""
     from pathlib import Path
@@ -273,7 +276,7 @@ def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episod
 
     names = tuple(n.strip() for n in controllers.split(",") if n.strip())
     settings = ImproveSettings(rounds=rounds, controllers=names, episodes=episodes,
-                               epochs=epochs, task=task, future=future,
+                               held_out=held_out, epochs=epochs, task=task, future=future,
                                log_weight=log_weight, lr=lr,
                                freeze_theta_const=freeze_theta_const)
     seed_list = _int_list(seeds, "--seeds") if seeds is not None else None

@@ -70,6 +70,8 @@ class ImproveSettings:
         rounds: rounds of data aggregation (≥ 1).
         controllers: the predictors improved (each on its own closed loop).
         episodes: closed-loop episodes logged per controller and round (None: the task's).
+        held_out: held-out episodes each round's runs drive, from the task's own seed
+            (None: the task's number, so round 0 is ``reproduce``'s closed loop).
         epochs: fine-tuning epochs per round (None: a quarter of the preset's, at least 1).
         task: the closed-loop task (None: the system's first).
         future: the controls the fine-tuning windows' horizon holds: those applied, or the
@@ -85,6 +87,7 @@ class ImproveSettings:
     rounds: int = 3
     controllers: tuple[str, ...] = ("hyperpm", "const_l", "hd_l")
     episodes: int | None = None
+    held_out: int | None = None
     epochs: int | None = None
     task: str | None = None
     future: FutureControls = FutureControls.APPLIED
@@ -97,6 +100,8 @@ class ImproveSettings:
             raise ConfigError(f"--rounds must be >= 1, got {self.rounds!r}")
         if self.episodes is not None and self.episodes < 1:
             raise ConfigError(f"--episodes must be >= 1, got {self.episodes!r}")
+        if self.held_out is not None and self.held_out < 1:
+            raise ConfigError(f"--held-out must be >= 1, got {self.held_out!r}")
         if self.epochs is not None and self.epochs < 1:
             raise ConfigError(f"--epochs must be >= 1, got {self.epochs!r}")
         if not (isinstance(self.log_weight, int) and self.log_weight >= 1):
@@ -232,15 +237,18 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
         _check_run(plan, settings)
     base = decl.settings_for(preset.name)
     episodes = settings.episodes or base.n_episodes
+    held_episodes = settings.held_out or base.n_episodes
     jobs = [j for plan in plans for j in prefixed(
-        _jobs(system, preset, decl, plan, settings, episodes, base.n_episodes), plan.prefix)]
+        _jobs(system, preset, decl, plan, settings, episodes, held_episodes), plan.prefix)]
     log(f"improve {system.name}: {settings.rounds} round(s) of {episodes} closed-loop "
         f"episodes for {', '.join(settings.controllers)} on task {decl.name!r}"
+        f" ({held_episodes} held out)"
         + (f", training seeds {list(seeds)}" if seeds is not None else "")
         + f", fine-tuning on the {settings.future.value} controls, on {pool.describe()}")
     outcomes = pool.run(jobs)
     head = {"system": system.name, "preset": preset.name, "task": decl.name,
             "settings": {**asdict(settings), "episodes": episodes,
+                         "held_out": held_episodes,
                          "controllers": list(settings.controllers),
                          "future": settings.future.value}}
     per_seed = {}
@@ -291,13 +299,14 @@ def _jobs(system, preset, decl, plan: _Plan, settings: ImproveSettings, episodes
     # training split's references (its seed does not choose them)
     task_data = str(plan.original) if decl.needs_data else None
     planned = settings.future is FutureControls.PLANNED
+    held = {"n_episodes": settings.held_out} if settings.held_out is not None else None
     jobs = []
     for r in range(settings.rounds + 1):
         for name in settings.controllers:
             after = (f"train:{r}:{name}",) if r else ()
             jobs.append(Job(f"held_out:{r}:{name}", control_job, (ControlJob(
                 system.ref, decl.name, preset.name, name, str(plan.run_of(r, name)),
-                data=task_data, log_data=str(plan.held_out_log(r, name))),),
+                overrides=held, data=task_data, log_data=str(plan.held_out_log(r, name))),),
                 after=after, cost=2.0 * held_episodes))
             if r == settings.rounds:
                 continue
