@@ -401,7 +401,11 @@ def _improve_over_seeds(name: str, root: Path) -> str:
     return "\n".join(lines) + (
         f"\n\nTraining seeds {', '.join(seeds)}; {settings['episodes']} closed-loop episodes "
         f"per controller and round, fine-tuned on the {settings.get('future', 'applied')} "
-        "controls; held-out cost on the task's own initial conditions, the test error on the "
+        "controls" + ("" if settings.get("lr") is None else f" at learning rate {settings['lr']:g}")
+        + (" with θ_const held at the offline run's" if settings.get("freeze_theta_const")
+           else "") + "; held-out cost on "
+        + (f"{settings['held_out']} of " if settings.get("held_out") else "")
+        + "the task's own initial conditions, the test error on the "
         "original test split, the closed-loop error on the held-out loop's own data"
         + ("; mean ± std across the seeds" if len(runs) > 1 else "") + f" (`results/{name}/`).")
 

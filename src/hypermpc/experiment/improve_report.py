@@ -49,7 +49,10 @@ def _intro(results: dict, spread: str) -> list[str]:
             "and round from training initial conditions, fine-tuning on the "
             f"{s['future']} controls"
             + (f", each logged episode {s['log_weight']}×" if s.get("log_weight", 1) > 1 else "")
-            + "; held-out: the preset's initial conditions. Per round "
+            + ("" if s.get("lr") is None else f", learning rate {s['lr']:g}")
+            + (", θ_const held at the offline run's" if s.get("freeze_theta_const") else "")
+            + "; held-out: " + (f"{s['held_out']} of " if s.get("held_out") else "")
+            + "the task's initial conditions. Per round "
             "and controller: the held-out cost mean (success, episodes with a failed solve), "
             "the error on the original data's test split (*test*) and on the data of the "
             f"held-out closed loop itself (*closed loop*){spread}.", ""]
