@@ -34,7 +34,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCUMENTS = ("README.md", "docs/pendulum.md", "docs/drone.md", "docs/f1tenth.md",
-             "docs/racing.md", "benchmarks/README.md")
+             "docs/racing.md", "docs/user-guide.md", "benchmarks/README.md")
 BLOCK = re.compile(r"(<!-- render: (?P<name>[\w.-]+) -->\n)(?P<body>.*?)(<!-- /render -->)",
                    re.S)
 SYSTEMS = ("pendulum", "drone", "f1tenth", "racing")
@@ -433,6 +433,44 @@ def _improve_theta(name: str, root: Path) -> str:
         f"{', '.join(f.parent.name.removeprefix('seed_') for f in files)} (`results/{name}/`).")
 
 
+def _task_episodes(improve: dict) -> int:
+    """The episodes of an ``improve`` run's task at its preset (its held-out number before
+    ``--held-out`` was recorded)."""
+    task = _system(improve["system"]).task(improve["task"])
+    return task.settings_for(improve["preset"]).n_episodes
+
+
+def _improve_timing(root: Path) -> str:
+    """Every committed ``improve`` run's size and wall time: ``results/<name>/improve.json``
+    (``--seeds``) or ``results/<name>/seed_0/improve.json`` (one training seed)."""
+    lines = ["| run | system, preset | training seeds | rounds | episodes a round | held out | "
+             "controllers | wall time [min] | cores |", "|---|---|---|---|---|---|---|---|---|"]
+    for folder in sorted((root / "results").glob("*/seed_0")):
+        folder = folder.parent
+        if (folder / "improve.json").exists():  # one --seeds command
+            runs = [json.loads((folder / "improve.json").read_text())]
+            seeds = runs[0]["seeds"]
+        else:  # a command per training seed
+            files = sorted(folder.glob("seed_*/improve.json"))
+            if not files:
+                continue
+            runs = [json.loads(f.read_text()) for f in files]
+            seeds = [f.parent.name.removeprefix("seed_") for f in files]
+        data, s = runs[0], runs[0]["settings"]
+        prov = folder / "provenance.json"
+        cores = json.loads(prov.read_text()).get("cpu_count", "—") if prov.exists() else "—"
+        lines.append(
+            f"| `{folder.name}` | {data['system']}, {data['preset']} | "
+            f"{', '.join(map(str, seeds))} | {s['rounds']} | {s['episodes']} | "
+            f"{s.get('held_out') or _task_episodes(data)} | {', '.join(s['controllers'])} | "
+            + ", ".join(f"{r['timing']['total_s'] / 60:.0f}" for r in runs) + f" | {cores} |")
+    return "\n".join(lines) + (
+        "\n\nEach `hypermpc improve` command's wall time (`timing.total_s` of its "
+        "`improve.json`: one for a `--seeds` run, one per seed where each seed was its own "
+        "command; training the offline runs it starts from not included), its jobs on one "
+        "pool of two processes; a run's `provenance.json` says what else shared the cores.")
+
+
 def record_control(root: Path, name: str, folder: Path, command: str,
                    checkout: Path | None = None, wall_s: float | None = None) -> Path:
     """``folder/seed_S/CONTROLLER/control.json`` (``hypermpc control`` per training seed and
@@ -645,6 +683,7 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
     out["benchmarks.table"] = lambda: _benchmarks(root)
     out["benchmarks.drone"] = lambda: _benchmarks(root, DRONE_BENCHMARKS)
     out["benchmarks.acados"] = lambda: _acados(root)
+    out["improve.timing"] = lambda: _improve_timing(root)
     for path in sorted((root / "results").glob("*-control-seeds.json")):
         out[f"control.{path.stem}"] = lambda n=path.stem: _control_over_seeds(n, root)
     for folder in sorted((root / "results").glob("*/seed_0")):  # a sweep per seed
