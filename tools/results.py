@@ -399,7 +399,8 @@ def _improve_over_seeds(name: str, root: Path) -> str:
                          f"{error('prediction')} | {error('closed_loop')} |")
     settings = runs[0]["settings"]
     return "\n".join(lines) + (
-        f"\n\nTraining seeds {', '.join(seeds)}; {settings['episodes']} closed-loop episodes "
+        f"\n\nTraining seed{'s' if len(seeds) > 1 else ''} {', '.join(seeds)}; "
+        f"{settings['episodes']} closed-loop episodes "
         f"per controller and round, fine-tuned on the {settings.get('future', 'applied')} "
         "controls" + ("" if settings.get("lr") is None else f" at learning rate {settings['lr']:g}")
         + (" with θ_const held at the offline run's" if settings.get("freeze_theta_const")
