@@ -509,14 +509,16 @@ def record_control(root: Path, name: str, folder: Path, command: str,
 
 def _control_over_seeds(name: str, root: Path) -> str:
     """``results/<name>.json`` (:func:`record_control`): each controller's mean episode cost
-    and tracked fraction, mean ± std across the training seeds."""
+    and success (the drone's tracked fraction), mean ± std across the training seeds."""
     import numpy as np
 
     path = root / "results" / f"{name}.json"
     results = json.loads(path.read_text())
-    lines = ["| controller | cost | cost / `const_l`'s | tracked | episodes with a failed "
-             "solve |", "|---|---|---|---|---|"]
+    tracking = results["task"] == "tracking"
     ref = results["controllers"].get("const_l", {})
+    lines = ["| controller | cost | " + ("cost / `const_l`'s | " if ref else "")
+             + ("tracked" if tracking else "success") + " | episodes with a failed solve |",
+             "|---|---|---|---|" + ("---|" if ref else "")]
     for controller, per_seed in results["controllers"].items():
         seeds = sorted(per_seed)
         cost = np.array([per_seed[s]["cost_mean"] for s in seeds])
@@ -524,15 +526,19 @@ def _control_over_seeds(name: str, root: Path) -> str:
                if all(s in ref for s in seeds) else None)
         tracked = np.array([per_seed[s]["success_rate"] for s in seeds])
         failed = np.array([per_seed[s]["solver_failure_rate"] for s in seeds])
-        lines.append(f"| `{controller}` | {cost.mean():.0f} ± {cost.std():.0f} | "
-                     + ("—" if rel is None else f"{rel.mean():.3f} ± {rel.std():.3f}")
-                     + f" | {_pct(tracked.mean())} | {_pct(failed.mean())} |")
+        spec = ".0f" if abs(cost.mean()) >= 100 else ".3g"
+        lines.append(f"| `{controller}` | {cost.mean():{spec}} ± {cost.std():{spec}} | "
+                     + (("—" if rel is None else f"{rel.mean():.3f} ± {rel.std():.3f}") + " | "
+                        if ref else "")
+                     + f"{_pct(tracked.mean())} | {_pct(failed.mean())} |")
     first = next(iter(results["controllers"].values()))
     n = next(iter(first.values()))["n_episodes"]
     seeds = ", ".join(sorted(first))
-    return "\n".join(lines) + (f"\n\n{n} test paths of {results['settings']['episode_s']:g} s "
-                               f"per controller and training seed ({seeds}); mean ± std "
-                               f"across the seeds of each seed's mean cost "
+    what = (f"test paths of {results['settings']['episode_s']:g} s" if tracking else
+            f"episodes of {results['settings']['episode_s']:g} s from the task's initial "
+            "conditions")
+    return "\n".join(lines) + (f"\n\n{n} {what} per controller and training seed ({seeds}); "
+                               "mean ± std across the seeds of each seed's mean "
                                f"(`{path.relative_to(root)}`).")
 
 

@@ -105,7 +105,7 @@ def test_closed_loop_runs_over_seeds_are_recorded_and_rendered(tmp_path):
                        "solver_failure_rate": 0.5 if name == "hyperpm" else 0.0,
                        "n_episodes": 2}
             (folder / "control.json").write_text(json.dumps({
-                "system": "toy", "task": "hold", "controller": name,
+                "system": "toy", "task": "tracking", "controller": name,
                 "settings": {"episode_s": 1.0}, "mpc": {name: summary},
                 "episodes": [{"cost": c} for c in episode_costs]}))
     (tmp_path / "results").mkdir()
@@ -115,9 +115,17 @@ def test_closed_loop_runs_over_seeds_are_recorded_and_rendered(tmp_path):
     table = tool.tables(tmp_path)["control.toy-control-seeds"]()
     # hyperpm: seed means 2 and 2 -> 2 ± 0; relative to const_l 2/5 and 2/8 -> 0.325 ± 0.075
     assert "| `hyperpm` | 2 ± 0 | 0.325 ± 0.075 | 100 % | 50 % |" in table, table
-    assert "| `const_l` | 6 ± 2 | 1.000 ± 0.000 |" in table, table  # 6.5 ± 1.5
+    assert "| `const_l` | 6.5 ± 1.5 | 1.000 ± 0.000 |" in table, table
     assert "| `hyperpm_long` | 1 ± 0 |" in table, table  # a second run of one predictor
     assert "2 test paths of 1 s per controller and training seed (0, 1)" in table
+    # another task: its success, and episodes from its initial conditions
+    for f in runs.glob("seed_*/*/control.json"):
+        f.write_text(f.read_text().replace('"tracking"', '"swingup"'))
+    tool.record_control(tmp_path, "toy-control-seeds", runs, "hypermpc control ...",
+                        checkout=ROOT)
+    table = tool.tables(tmp_path)["control.toy-control-seeds"]()
+    assert "| controller | cost | cost / `const_l`'s | success |" in table, table
+    assert "2 episodes of 1 s from the task's initial conditions per controller" in table
 
 
 def test_a_study_over_seeds_is_recorded_beside_the_defaults_and_rendered(tmp_path):
