@@ -367,14 +367,19 @@ def _values_mean_std(values, spec: str, std_spec: str | None = None) -> str:
     return f"{np.mean(values):{spec}} ± {np.std(values):{std_spec or spec}}"
 
 
+def _seed_improves(folder: Path) -> tuple[list[str], list[dict]]:
+    """``folder/seed_S/improve.json``'s seeds ``S`` and contents, in seed-folder order."""
+    files = sorted(folder.glob("seed_*/improve.json"))
+    return ([f.parent.name.removeprefix("seed_") for f in files],
+            [json.loads(f.read_text()) for f in files])
+
+
 def _improve_over_seeds(name: str, root: Path) -> str:
     """``results/<name>/seed_*/improve.json`` (``hypermpc improve``, per training seed or
     ``--seeds``): per round and controller the held-out cost, success and failed solves, the
     test-split error and the error on the held-out closed loop's data (where the run
     measured it), mean ± std across the seeds."""
-    files = sorted((root / "results" / name).glob("seed_*/improve.json"))
-    runs = [json.loads(f.read_text()) for f in files]
-    seeds = [f.parent.name.removeprefix("seed_") for f in files]
+    seeds, runs = _seed_improves(root / "results" / name)
     names = runs[0]["settings"]["controllers"]
 
     stats = _values_mean_std
@@ -414,8 +419,7 @@ def _improve_over_seeds(name: str, root: Path) -> str:
 def _improve_theta(name: str, root: Path) -> str:
     """``results/<name>/seed_*/improve.json``'s ``theta_const``: every improved run's
     constant parameters per round, mean ± std across the seeds."""
-    files = sorted((root / "results" / name).glob("seed_*/improve.json"))
-    runs = [json.loads(f.read_text()) for f in files]
+    seeds, runs = _seed_improves(root / "results" / name)
     names = runs[0]["settings"]["controllers"]
     params = list(dict.fromkeys(p for r in runs for row in r["rounds"]
                                 for t in row.get("theta_const", {}).values() for p in t))
@@ -430,8 +434,8 @@ def _improve_theta(name: str, root: Path) -> str:
             lines.append(f"| `{n}` | {k} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + (
         "\n\nEach round's runs' constant parameters (θ_const: what HyperPM's trajectory is "
-        "anchored to), mean ± std across the training seeds "
-        f"{', '.join(f.parent.name.removeprefix('seed_') for f in files)} (`results/{name}/`).")
+        f"anchored to), mean ± std across the training seeds {', '.join(seeds)} "
+        f"(`results/{name}/`).")
 
 
 def _task_episodes(improve: dict) -> int:
@@ -452,11 +456,9 @@ def _improve_timing(root: Path) -> str:
             runs = [json.loads((folder / "improve.json").read_text())]
             seeds = runs[0]["seeds"]
         else:  # a command per training seed
-            files = sorted(folder.glob("seed_*/improve.json"))
-            if not files:
+            seeds, runs = _seed_improves(folder)
+            if not runs:
                 continue
-            runs = [json.loads(f.read_text()) for f in files]
-            seeds = [f.parent.name.removeprefix("seed_") for f in files]
         data, s = runs[0], runs[0]["settings"]
         prov = folder / "provenance.json"
         cores = json.loads(prov.read_text()).get("cpu_count", "—") if prov.exists() else "—"
