@@ -383,8 +383,10 @@ def _improve_over_seeds(name: str, root: Path) -> str:
     names = runs[0]["settings"]["controllers"]
 
     stats = _values_mean_std
+    gated = runs[0]["settings"].get("accept") == "better"
     lines = ["| controller | round | held-out cost | success | failed solves | test error | "
-             "closed-loop error |", "|---|---|---|---|---|---|---|"]
+             "closed-loop error |" + (" fine-tuned run kept |" if gated else ""),
+             "|---|---|---|---|---|---|---|" + ("---|" if gated else "")]
     for n in names:
         for k in range(len(runs[0]["rounds"])):
             held = [r["rounds"][k]["held_out"].get(n) for r in runs]
@@ -401,7 +403,8 @@ def _improve_over_seeds(name: str, root: Path) -> str:
             lines.append(f"| `{n}` | {k} | {stats(of('cost_mean'), cost_spec)} | "
                          f"{stats(of('success_rate', 100), '.0f')} % | "
                          f"{stats(of('solver_failure_rate', 100), '.0f')} % | "
-                         f"{error('prediction')} | {error('closed_loop')} |")
+                         f"{error('prediction')} | {error('closed_loop')} |"
+                         + (f" {_kept(runs, k, n)} |" if gated else ""))
     settings = runs[0]["settings"]
     return "\n".join(lines) + (
         f"\n\nTraining seed{'s' if len(seeds) > 1 else ''} {', '.join(seeds)}; "
@@ -409,11 +412,21 @@ def _improve_over_seeds(name: str, root: Path) -> str:
         f"per controller and round, fine-tuned on the {settings.get('future', 'applied')} "
         "controls" + ("" if settings.get("lr") is None else f" at learning rate {settings['lr']:g}")
         + (" with θ_const held at the offline run's" if settings.get("freeze_theta_const")
-           else "") + "; held-out cost on "
+           else "")
+        + ("; a round's fine-tuned run kept only where it drove that round's training "
+           "episodes at a lower cost and no lower success (`--accept better`), in how many "
+           "seeds" if gated else "") + "; held-out cost on "
         + (f"{settings['held_out']} of " if settings.get("held_out") else "")
         + "the task's own initial conditions, the test error on the "
         "original test split, the closed-loop error on the held-out loop's own data"
         + ("; mean ± std across the seeds" if len(runs) > 1 else "") + f" (`results/{name}/`).")
+
+
+def _kept(runs: list[dict], k: int, name: str) -> str:
+    """In how many of ``runs`` the gate kept round ``k``'s fine-tuned run of ``name``."""
+    kept = [r["rounds"][k].get("acceptance", {}).get(name, {}).get("accepted") for r in runs]
+    kept = [a for a in kept if a is not None]
+    return "—" if not kept else f"{int(sum(kept))} of {len(kept)}"
 
 
 def _improve_theta(name: str, root: Path) -> str:

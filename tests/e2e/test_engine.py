@@ -3,6 +3,7 @@ file, named on the command line, through ``reproduce`` (data, every predictor, t
 loop with an oracle, checks, report, figures), seeds and reuse."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -88,13 +89,15 @@ def test_seeds_give_mean_and_std_across_training_seeds(tmp_path):
 
 def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbers(
         toy_experiment, tmp_path):
+    from hypermpc.experiment.improve_gate import better
+
     out, rounds = toy_experiment, tmp_path / "improve"
 
     def improve():
         result = CliRunner().invoke(main, [
             "improve", TOY, "--preset", "tiny", "--run", str(out), "--out", str(rounds),
             "--rounds", "1", "--controllers", "const_l,hyperpm", "--episodes", "2",
-            "--epochs", "1"])
+            "--epochs", "1", "--accept", "better"])
         assert result.exit_code == 0, result.output
         return json.loads((rounds / "improve.json").read_text())
 
@@ -108,21 +111,38 @@ def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbe
     offline = json.loads((out / "results.json").read_text())["mpc"]
     assert results["rounds"][0]["held_out"]["hyperpm"]["cost_mean"] == \
         offline["hyperpm"]["cost_mean"]
-    # round 1 was fine-tuned from round 0's weights on the original training episodes and
-    # its own closed loop's, logged from other initial conditions
-    config = json.loads((rounds / "round_1" / "runs" / "hyperpm" / "config.json").read_text())
+    # round 1's candidates were fine-tuned from round 0's weights on the original training
+    # episodes and their own closed loop's, logged from other initial conditions
+    config = json.loads((rounds / "round_1" / "candidates" / "hyperpm" / "config.json"
+                         ).read_text())
     assert config["weights_run"] == str(out / "runs" / "hyperpm")
+    # and then drove those same episodes: the round's run is the one that drove them better
+    for name in ("const_l", "hyperpm"):
+        run = rounds / "round_1" / "runs" / name
+        decision = json.loads((run / "acceptance.json").read_text())
+        assert results["rounds"][1]["acceptance"][name] == {
+            "accepted": float(decision["accepted"]),
+            "candidate_cost": decision["candidate"]["cost_mean"],
+            "current_cost": decision["current"]["cost_mean"]}
+        assert decision["current"]["cost_mean"] == \
+            results["rounds"][0]["training_loop"][name]["cost_mean"]
+        assert decision["accepted"] == better(decision["candidate"], decision["current"])
+        chosen = rounds / "round_1" / "candidates" / name if decision["accepted"] \
+            else out / "runs" / name
+        assert (run / "best.eqx").read_bytes() == (chosen / "best.eqx").read_bytes()
     split = json.loads((rounds / "round_1" / "data" / "hyperpm" / "split.json").read_text())
     logged = [i for i in split["train"] if i.startswith("cl0_")]
     assert len(logged) == 2 and not any(i.startswith("cl") for i in split["test"])
-    assert "| 1 |" in (rounds / "report.md").read_text()
+    report = (rounds / "report.md").read_text()
+    assert "| 1 |" in report and re.search(r"\| (yes|no) \(\d", report)  # the gate's choice
     assert (rounds / "cost_by_round.png").stat().st_size > 10_000  # the figure is drawn
     # run again (as after an interruption): the fine-tuned runs are kept, the numbers agree
     again = improve()
 
-    def numbers(rows):  # what the closed loops and the evaluation decide (not their times)
+    def numbers(rows):  # what the closed loops, the gate and the evaluation decide (not times)
         return [({n: (m["cost_mean"], m["success_rate"], m["solver_failure_rate"])
-                  for n, m in r["held_out"].items()}, r["prediction"]) for r in rows]
+                  for n, m in r["held_out"].items()}, r["prediction"], r.get("acceptance"))
+                for r in rows]
 
     assert numbers(again["rounds"]) == numbers(results["rounds"])
     # every round's runs are also scored on the data of their own held-out closed loop
@@ -137,8 +157,12 @@ def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbe
     for row in results["rounds"]:
         assert {n: list(t) for n, t in row["theta_const"].items()} == \
             {"const_l": params, "hyperpm": params}
-    assert results["rounds"][0]["theta_const"]["const_l"] != \
-        results["rounds"][1]["theta_const"]["const_l"]  # fine-tuning moved const_l's θ
+    # fine-tuning moved const_l's θ; the round holds it if the gate took the candidate
+    moved = results["rounds"][0]["theta_const"]["const_l"] != \
+        results["rounds"][1]["theta_const"]["const_l"]
+    assert moved == bool(results["rounds"][1]["acceptance"]["const_l"]["accepted"])
+    assert (rounds / "round_1" / "candidates" / "const_l" / "best.eqx").read_bytes() != \
+        (out / "runs" / "const_l" / "best.eqx").read_bytes()
 
 
 def test_improve_over_training_seeds_on_planned_controls_gives_mean_and_std(

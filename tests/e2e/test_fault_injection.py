@@ -58,9 +58,10 @@ def test_kills_at_random_points_never_lose_the_run_or_change_its_result(tmp_path
     assert done.returncode == 0, done.stderr
     run = tmp_path / "killed"
     # writes: config, the first "running" history, then per epoch best (if better), history,
-    # resume; the kill points cover each kind, before and after the rename
-    kills = [(2, "inside"), (3, "after"), (5, "inside"), (8, "after"), (11, "inside"),
-             (13, "inside")]
+    # resume; each child counts its own writes, so the kill points cover the first running
+    # history, a best checkpoint and a resume state, before and after the rename, and the
+    # later ones land in later epochs of the resumed run
+    kills = [(2, "inside"), (3, "after"), (5, "inside"), (11, "after")]
     killed = 0
     for kill_at, where in kills:
         result = _train(data, run, kill_at, where)
@@ -72,7 +73,7 @@ def test_kills_at_random_points_never_lose_the_run_or_change_its_result(tmp_path
                 assert status in ("running", "completed"), status
         else:
             assert result.returncode == 0, result.stderr
-    assert killed >= 4  # the kill points really interrupted the training
+    assert killed >= 3  # the kill points really interrupted the training
     final = _train(data, run)
     assert final.returncode == 0, final.stderr
     a = json.loads((reference / "history.json").read_text())

@@ -257,6 +257,11 @@ def _improve_params(system) -> list[click.Parameter]:
 @click.option("--freeze-theta-const", is_flag=True,
               help="Hold each run's θ_const (HyperPM's anchor) at the offline run's values; "
               "only the networks are fine-tuned.")
+@click.option("--accept", type=click.Choice(["always", "better"]), default="always",
+              show_default=True,
+              help="Which fine-tuned runs go on to the next round: every one, or one that "
+              "drives the round's training episodes (those the current run just logged) "
+              "at a lower mean cost and no lower success; otherwise the current run goes on.")
 @click.option("--seeds", default=None, metavar="S1,S2,...",
               help="Improve each training seed of a `reproduce --seeds` folder (--run; its "
               "seed_S runs, its data) with fine-tuning seed S into OUT/seed_S; "
@@ -265,8 +270,8 @@ def _improve_params(system) -> list[click.Parameter]:
 @click.pass_context
 @_user_errors
 def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episodes, held_out,
-            epochs, future, log_weight, lr, freeze_theta_const, seeds, workers, executor,
-            address, preset, task):
+            epochs, future, log_weight, lr, freeze_theta_const, accept, seeds, workers,
+            executor, address, preset, task):
     """Rounds of learning from the closed loop: log each controller's own episodes, add
     them to the data, fine-tune, evaluate on held-out initial conditions."""
     from pathlib import Path
@@ -278,7 +283,7 @@ def improve(ctx, system, run_dir, out_dir, data_dir, rounds, controllers, episod
     settings = ImproveSettings(rounds=rounds, controllers=names, episodes=episodes,
                                held_out=held_out, epochs=epochs, task=task, future=future,
                                log_weight=log_weight, lr=lr,
-                               freeze_theta_const=freeze_theta_const)
+                               freeze_theta_const=freeze_theta_const, accept=accept)
     seed_list = _int_list(seeds, "--seeds") if seeds is not None else None
     out = _writable_folder(out_dir)
     with _pool(workers, executor, address) as pool:

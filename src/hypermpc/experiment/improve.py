@@ -13,7 +13,10 @@ HyperPM is trained on data of one policy and deployed under another, the MPC. Ea
 3. the run is fine-tuned from its current weights, θ and input normalisation
    (``train --weights-from``) for ``epochs`` epochs (at the preset's learning rate or
    ``lr``; with ``freeze_theta_const`` the anchor θ_const stays the offline run's);
-4. every round's runs (round 0: the offline ones) drive the *held-out* initial conditions
+4. with ``accept=better`` the fine-tuned run must first drive the round's training
+   episodes better than the current run did, or the current run goes on
+   (:mod:`hypermpc.experiment.improve_gate`);
+5. every round's runs (round 0: the offline ones) drive the *held-out* initial conditions
    (the preset's seed) and are evaluated on the original test split and on the data of
    that held-out closed loop (what the predictor meets in deployment: the diagnosis when
    the closed-loop gain does not appear).
@@ -48,9 +51,11 @@ import numpy as np
 from hypermpc._io import atomic_write_json
 from hypermpc.data import FutureControls
 from hypermpc.errors import ConfigError
+from hypermpc.experiment.improve_gate import Acceptance, GateJob, gate_job
 from hypermpc.experiment.improve_report import render_improve, render_improve_seeds, write
 from hypermpc.experiment.job_functions import ControlJob, TrainJob, control_job, train_job
 from hypermpc.experiment.jobs import Job
+from hypermpc.experiment.logged_data import SUMMARY_FILE
 from hypermpc.experiment.seeds import across_seeds, prefixed
 from hypermpc.experiment.system import System
 
@@ -82,6 +87,7 @@ class ImproveSettings:
             every round).
         freeze_theta_const: hold each run's θ_const at the offline run's values (HyperPM's
             anchor; a constant model then keeps its θ and only its validation is new).
+        accept: which fine-tuned runs go on to the next round (:class:`Acceptance`).
     """
 
     rounds: int = 3
@@ -94,6 +100,7 @@ class ImproveSettings:
     log_weight: int = 1
     lr: float | None = None
     freeze_theta_const: bool = False
+    accept: Acceptance = Acceptance.ALWAYS
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rounds, int) and self.rounds >= 1):
@@ -115,6 +122,11 @@ class ImproveSettings:
         except ValueError:
             raise ConfigError(f"--future {self.future!r}: one of "
                               f"{[f.value for f in FutureControls]}") from None
+        try:
+            object.__setattr__(self, "accept", Acceptance(self.accept))
+        except ValueError:
+            raise ConfigError(f"--accept {self.accept!r}: one of "
+                              f"{[a.value for a in Acceptance]}") from None
 
 
 @dataclass(frozen=True)
@@ -205,6 +217,15 @@ class _Plan:
     def held_out_log(self, r: int, name: str) -> Path:
         return self.out / f"round_{r}" / "held_out" / name
 
+    def candidate_of(self, r: int, name: str) -> Path:
+        """Where round ``r``'s fine-tuning writes a run the gate has yet to accept."""
+        return self.out / f"round_{r}" / "candidates" / name
+
+
+def _made(r: int, name: str, settings: ImproveSettings) -> str:
+    """The job that writes round ``r``'s run of ``name`` (r ≥ 1)."""
+    return f"{'gate' if settings.accept is Acceptance.BETTER else 'train'}:{r}:{name}"
+
 
 def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
             preset_name: str = "quick", pool, log=print, data: Path | None = None,
@@ -250,7 +271,7 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
             "settings": {**asdict(settings), "episodes": episodes,
                          "held_out": held_episodes,
                          "controllers": list(settings.controllers),
-                         "future": settings.future.value}}
+                         "future": settings.future.value, "accept": settings.accept.value}}
     per_seed = {}
     for plan in plans:
         mine = {n[len(plan.prefix):]: o for n, o in outcomes.items()
@@ -303,7 +324,7 @@ def _jobs(system, preset, decl, plan: _Plan, settings: ImproveSettings, episodes
     jobs = []
     for r in range(settings.rounds + 1):
         for name in settings.controllers:
-            after = (f"train:{r}:{name}",) if r else ()
+            after = (_made(r, name, settings),) if r else ()
             jobs.append(Job(f"held_out:{r}:{name}", control_job, (ControlJob(
                 system.ref, decl.name, preset.name, name, str(plan.run_of(r, name)),
                 overrides=held, data=task_data, log_data=str(plan.held_out_log(r, name))),),
@@ -321,13 +342,25 @@ def _jobs(system, preset, decl, plan: _Plan, settings: ImproveSettings, episodes
                 system.ref, preset.name, str(plan.original), tuple(map(str, logs)),
                 str(merged), planned=planned, repeat=settings.log_weight),),
                 after=tuple(f"log:{k + 1}:{name}" for k in range(r + 1)), cost=5.0))
+            gated = settings.accept is Acceptance.BETTER
+            tuned = plan.candidate_of(r + 1, name) if gated else plan.run_of(r + 1, name)
             jobs.append(Job(f"train:{r + 1}:{name}", train_job, (TrainJob(
-                system.ref, name, name, str(merged), str(plan.run_of(r + 1, name)),
+                system.ref, name, name, str(merged), str(tuned),
                 preset.name, seed=plan.seed, reuse=True, epochs=_epochs(preset, name, settings),
                 split_file=str(merged / "split.json"),
                 weights_from=str(plan.run_of(r, name)), future=settings.future,
                 override=_fine_tuning(settings)),),
                 after=(f"merge:{r + 1}:{name}",), cost=50.0))
+            if gated:  # the candidate drives the episodes the current run just logged
+                jobs.append(Job(f"gate:{r + 1}:{name}", gate_job, (GateJob(
+                    ControlJob(system.ref, decl.name, preset.name, name, str(tuned),
+                               overrides={"seed": TRAINING_SEED + r + 1,
+                                          "n_episodes": episodes},
+                               data=task_data, split="train"),
+                    str(plan.run_of(r, name)), str(logs[-1] / SUMMARY_FILE),
+                    str(plan.run_of(r + 1, name))),),
+                    after=(f"train:{r + 1}:{name}", f"log:{r + 1}:{name}"),
+                    cost=2.0 * episodes))
     return jobs
 
 
@@ -336,7 +369,8 @@ def _round(r: int, settings: ImproveSettings, outcomes: dict, plan: _Plan) -> di
 
     held = {n: outcomes[f"held_out:{r}:{n}"].result["summary"] for n in settings.controllers
             if outcomes[f"held_out:{r}:{n}"].ok}
-    names = [n for n in settings.controllers if r == 0 or outcomes[f"train:{r}:{n}"].ok]
+    names = [n for n in settings.controllers
+             if r == 0 or outcomes[_made(r, n, settings)].ok]
     evaluated = evaluate_runs(plan.original, [plan.run_of(r, n) for n in names]) \
         if names else {}
     prediction = {n: {"error_mean": float(row["metrics"].error_mean)}
@@ -357,8 +391,17 @@ def _round(r: int, settings: ImproveSettings, outcomes: dict, plan: _Plan) -> di
         o = outcomes.get(f"log:{r + 1}:{n}")
         if o is not None and o.ok:
             logged[n] = {"cost_mean": o.result["summary"]["cost_mean"]}
+    acceptance = {}  # the gate's comparison on the round's training episodes
+    for n in settings.controllers:
+        o = outcomes.get(f"gate:{r}:{n}")
+        if o is not None and o.ok:
+            d = o.result
+            acceptance[n] = {"accepted": float(d["accepted"]),
+                             "candidate_cost": d["candidate"]["cost_mean"],
+                             "current_cost": d["current"]["cost_mean"]}
     return {"round": r, "held_out": held, "prediction": prediction,
-            "closed_loop": closed_loop, "training_loop": logged, "theta_const": theta}
+            "closed_loop": closed_loop, "training_loop": logged, "theta_const": theta,
+            **({"acceptance": acceptance} if acceptance else {})}
 
 
 def theta_const(predictor, config) -> dict[str, float]:
@@ -375,16 +418,20 @@ def _across(per_seed: dict[int, dict], seeds: list[int], settings: ImproveSettin
     """The rounds of every seed as one: each number's mean and std across seeds."""
     sections = {"held_out": _HELD_OUT, "prediction": ("error_mean",),
                 "closed_loop": ("error_mean",), "training_loop": ("cost_mean",),
-                "theta_const": None}  # None: every field the rows have
+                "theta_const": None,  # None: every field the rows have
+                "acceptance": ("accepted", "candidate_cost", "current_cost")}
     out = []
     for r in range(settings.rounds + 1):
         rows = [per_seed[s]["rounds"][r] for s in seeds]
         row: dict = {"round": r}
         for key, fields in sections.items():
             names = [n for n in settings.controllers if any(n in x.get(key, {}) for x in rows)]
-            row[key] = {n: {f: across_seeds([x[key].get(n, {}).get(f) for x in rows], seeds)
+            if key == "acceptance" and not names:
+                continue  # ungated rounds have no comparison
+            row[key] = {n: {f: across_seeds([x.get(key, {}).get(n, {}).get(f) for x in rows],
+                                            seeds)
                             for f in fields or dict.fromkeys(
-                                f for x in rows for f in x[key].get(n, {}))}
+                                f for x in rows for f in x.get(key, {}).get(n, {}))}
                         for n in names}
         out.append(row)
     return out

@@ -51,6 +51,9 @@ def _intro(results: dict, spread: str) -> list[str]:
             + (f", each logged episode {s['log_weight']}×" if s.get("log_weight", 1) > 1 else "")
             + ("" if s.get("lr") is None else f", learning rate {s['lr']:g}")
             + (", θ_const held at the offline run's" if s.get("freeze_theta_const") else "")
+            + (", a round's fine-tuned run kept only if it drove that round's training "
+               "episodes at a lower mean cost and no lower success (*kept*)"
+               if s.get("accept") == "better" else "")
             + "; held-out: " + (f"{s['held_out']} of " if s.get("held_out") else "")
             + "the task's initial conditions. Per round "
             "and controller: the held-out cost mean (success, episodes with a failed solve), "
@@ -63,10 +66,12 @@ def render_improve(results: dict) -> str:
     success and failed solves, the error on the original test split and on the held-out
     closed loop's data."""
     names = results["settings"]["controllers"]
+    gated = results["settings"].get("accept") == "better"
+    columns = "cost | test | closed loop" + (" | kept" if gated else "")
     lines = [f"# {results['system']} — learning from the closed loop ({results['preset']} "
              f"preset, training seed {results.get('seed', 0)})", "", *_intro(results, ""),
-             "| round | " + " | ".join(f"`{n}` cost | test | closed loop" for n in names)
-             + " |", "|---|" + "---|---|---|" * len(names)]
+             "| round | " + " | ".join(f"`{n}` {columns}" for n in names)
+             + " |", "|---|" + ("---|" * (4 if gated else 3)) * len(names)]
     for row in results["rounds"]:
         cells = []
         for n in names:
@@ -76,6 +81,11 @@ def render_improve(results: dict) -> str:
                          f"({100 * m['success_rate']:.0f} %, "
                          f"{100 * m['solver_failure_rate']:.0f} %)")
             cells += ["—" if v is None else f"{v['error_mean']:.4g}" for v in (p, c)]
+            if gated:
+                a = row.get("acceptance", {}).get(n)
+                cells.append("—" if a is None else
+                             f"{'yes' if a['accepted'] else 'no'} ({a['candidate_cost']:.4g} "
+                             f"vs {a['current_cost']:.4g})")
         lines.append(f"| {row['round']} | " + " | ".join(cells) + " |")
     return "\n".join(lines + _closing(results))
 
@@ -84,6 +94,7 @@ def render_improve_seeds(results: dict) -> str:
     """``report.md`` of ``improve --seeds``: the numbers of :func:`render_improve` as mean
     ± std across the training seeds."""
     names = results["settings"]["controllers"]
+    gated = results["settings"].get("accept") == "better"
 
     def pm(stat: dict | None, fmt: str = ".4g", scale: float = 1.0) -> str:
         if stat is None or stat["mean"] is None:
@@ -96,7 +107,8 @@ def render_improve_seeds(results: dict) -> str:
              *_intro(results, "; mean ± std across the training seeds, each seed's own "
                      "report in `seed_S/`"),
              "| round | controller | cost | success [%] | failed solves [%] | test | "
-             "closed loop |", "|---|---|---|---|---|---|---|"]
+             "closed loop |" + (" kept [share of seeds] |" if gated else ""),
+             "|---|---|---|---|---|---|---|" + ("---|" if gated else "")]
     for row in results["rounds"]:
         for n in names:
             m = row["held_out"].get(n, {})
@@ -105,5 +117,7 @@ def render_improve_seeds(results: dict) -> str:
                 f"{pm(m.get('success_rate'), '.0f', 100)} | "
                 f"{pm(m.get('solver_failure_rate'), '.0f', 100)} | "
                 f"{pm(row['prediction'].get(n, {}).get('error_mean'))} | "
-                f"{pm(row['closed_loop'].get(n, {}).get('error_mean'))} |")
+                f"{pm(row['closed_loop'].get(n, {}).get('error_mean'))} |"
+                + (f" {pm(row.get('acceptance', {}).get(n, {}).get('accepted'), '.2f')} |"
+                   if gated else ""))
     return "\n".join(lines + _closing(results))

@@ -15,9 +15,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from hypermpc._io import atomic_write_json
 from hypermpc.data import DataError, FutureControls
 from hypermpc.data.folder import generated_dataset
-from hypermpc.experiment.logged_data import save_closed_loop_data
+from hypermpc.experiment.logged_data import SUMMARY_FILE, save_closed_loop_data
 from hypermpc.experiment.pipeline import load_system_data, train_run
 from hypermpc.experiment.registry import get_system
 from hypermpc.experiment.system import ClosedLoop, System
@@ -166,6 +167,7 @@ def control_job(job: ControlJob) -> dict:
     if job.log_data is not None:
         save_closed_loop_data(Path(job.log_data), result["episodes"], task,
                               RunConfig.read(job.run_dir))
+        atomic_write_json(Path(job.log_data) / SUMMARY_FILE, result["summary"])
     return result
 
 

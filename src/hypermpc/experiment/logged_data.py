@@ -7,7 +7,11 @@ from pathlib import Path
 
 from hypermpc.training.run_config import RunConfig
 
-__all__ = ["save_closed_loop_data"]
+__all__ = ["SUMMARY_FILE", "save_closed_loop_data"]
+
+SUMMARY_FILE = "summary.json"
+"""Beside a logged dataset: the summary of the closed loop that drove it (``improve
+--accept better`` compares a candidate with it)."""
 
 
 def save_closed_loop_data(folder: Path, episodes, task, config: RunConfig) -> Path:
