@@ -429,6 +429,43 @@ def _kept(runs: list[dict], k: int, name: str) -> str:
     return "—" if not kept else f"{int(sum(kept))} of {len(kept)}"
 
 
+def _improve_data(name: str, root: Path) -> str:
+    """``results/<name>/seed_*/data_by_round.json`` (``improve``): per controller and round
+    what its held-out loop drove like — each signal's 95th percentile of magnitude, each
+    control's share of samples at the data's maximum — against the original training
+    data, mean ± std across the seeds."""
+    files = sorted((root / "results" / name).glob("seed_*/data_by_round.json"))
+    seeds = [f.parent.name.removeprefix("seed_") for f in files]
+    runs = [json.loads(f.read_text()) for f in files]
+    states, controls = runs[0]["signals"]["states"], runs[0]["signals"]["controls"]
+    head = [f"\\|{n}\\| p95" for n in (*states, *controls)] + \
+        [f"{n} at its maximum" for n in controls]
+
+    def cells(rows: list[dict | None]) -> list[str]:
+        p95 = [_values_mean_std([None if r is None else float(f"{r[n]['abs_p95']:.6g}")
+                                 for r in rows], ".3g")  # a bound's float noise: no spread
+               for n in (*states, *controls)]
+        share = [_values_mean_std([None if r is None else 100 * r[n]["at_max"] for r in rows],
+                                  ".0f") + " %" for n in controls]
+        return p95 + share
+
+    lines = ["| data | " + " | ".join(head) + " |", "|---|" + "---|" * len(head),
+             "| the original training split | " + " | ".join(
+                 cells([r["original"] for r in runs])) + " |"]
+    names = [n for n in runs[0]["rounds"]["0"]]
+    for n in names:
+        for k in sorted(runs[0]["rounds"], key=int):
+            lines.append(f"| `{n}`, round {k} | " + " | ".join(
+                cells([r["rounds"].get(k, {}).get(n) for r in runs])) + " |")
+    return "\n".join(lines) + (
+        f"\n\nEach round's held-out closed loop (the same initial conditions every round) "
+        f"against the training split of the original data, the signals as logged (an angle "
+        f"unwrapped: its magnitude counts whole turns); at its maximum: a magnitude of at "
+        f"least {runs[0]['at_max_share']:g} × the original data's largest; training seed"
+        f"{'s' if len(seeds) > 1 else ''} {', '.join(seeds)}"
+        + ("; mean ± std across the seeds" if len(runs) > 1 else "") + f" (`results/{name}/`).")
+
+
 def _improve_theta(name: str, root: Path) -> str:
     """``results/<name>/seed_*/improve.json``'s ``theta_const``: every improved run's
     constant parameters per round, mean ± std across the seeds."""
@@ -713,6 +750,8 @@ def tables(root: Path) -> dict[str, Callable[[], str]]:
         if (folder / "improve.json").exists():
             out[f"improve.{name}"] = lambda name=name: _improve_over_seeds(name, root)
             out[f"improve-theta.{name}"] = lambda name=name: _improve_theta(name, root)
+            if (folder / "data_by_round.json").exists():
+                out[f"improve-data.{name}"] = lambda name=name: _improve_data(name, root)
         else:
             out[f"sweep.{name}"] = lambda name=name: _sweep_over_seeds(name, root)
     for s in SYSTEMS:

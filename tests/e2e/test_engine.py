@@ -151,6 +151,14 @@ def test_improve_learns_from_its_own_closed_loop_and_resumes_with_the_same_numbe
         assert all(np.isfinite(v["error_mean"]) and v["error_mean"] > 0
                    for v in row["closed_loop"].values())
     assert (rounds / "round_0" / "held_out" / "hyperpm" / "planned.npz").is_file()
+    # and what each round's held-out loop drove like, against the original training data
+    driven = json.loads((rounds / "data_by_round.json").read_text())
+    assert set(driven["rounds"]) == {"0", "1"} and set(driven["original"]) == \
+        set(driven["signals"]["states"]) | set(driven["signals"]["controls"])
+    for row in driven["rounds"].values():
+        assert set(row) == {"const_l", "hyperpm"}
+        for stats in row.values():
+            assert all(0.0 <= stats[u]["at_max"] <= 1.0 for u in driven["signals"]["controls"])
     # and their constant parameters are recorded by name: round 0's are the offline runs'
     params = json.loads((out / "runs" / "const_l" / "config.json").read_text())[
         "model_signature"]["parameters"]

@@ -1,7 +1,9 @@
-"""``improve --accept better``'s gate: the rule, and which run becomes the round's."""
+"""``improve``'s gate (``--accept better``: the rule, which run becomes the round's) and its
+per-round data statistics."""
 
 import json
 
+import numpy as np
 import pytest
 
 import hypermpc.experiment.job_functions as job_functions
@@ -57,3 +59,15 @@ def test_the_round_run_is_a_copy_of_the_chosen_run_and_its_decision_is_kept(
     assert not list(tmp_path.glob(".*.tmp"))
     # run again (a resumed improve): the recorded decision, nothing driven again
     assert gate_job(job) == decision and len(driven) == 1
+
+
+def test_signal_stats_give_each_signals_p95_magnitude_spread_and_share_at_the_maximum():
+    from hypermpc.experiment.improve_data import signal_stats
+
+    states = np.column_stack([np.linspace(-10.0, 10.0, 201), np.full(201, 3.0)])
+    controls = np.concatenate([np.full(50, -2.0), np.full(151, 0.5)])[:, None]
+    stats = signal_stats(states, controls, ["q", "dq"], ["u"], control_max=np.array([2.0]))
+    assert stats["q"]["abs_p95"] == pytest.approx(9.5)
+    assert stats["dq"] == {"abs_p95": 3.0, "std": 0.0}
+    assert stats["u"]["at_max"] == pytest.approx(50 / 201)  # |u| ≥ 0.98 × 2 only at -2
+    assert stats["u"]["std"] == pytest.approx(np.std(controls))

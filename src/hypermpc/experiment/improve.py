@@ -34,8 +34,10 @@ interrupted ``improve`` run again resumes where it stopped (the closed loops are
 deterministic and run again). Results: ``improve.json`` (``rounds``: one entry per round
 with ``held_out`` → controller → the task's summary, ``prediction`` → controller →
 ``error_mean`` on the original test split and ``closed_loop`` → controller → ``error_mean``
-on the held-out closed loop's data), ``report.md`` and ``cost_by_round.png`` (the held-out
-cost and success against the round).
+on the held-out closed loop's data), ``report.md``, ``cost_by_round.png`` (the held-out
+cost and success against the round) and per training seed ``data_by_round.json`` (the
+held-out loops' states and controls against the original data's,
+:mod:`hypermpc.experiment.improve_data`).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ import numpy as np
 from hypermpc._io import atomic_write_json
 from hypermpc.data import FutureControls
 from hypermpc.errors import ConfigError
+from hypermpc.experiment.improve_data import from_improve
 from hypermpc.experiment.improve_gate import Acceptance, GateJob, gate_job
 from hypermpc.experiment.improve_report import render_improve, render_improve_seeds, write
 from hypermpc.experiment.job_functions import ControlJob, TrainJob, control_job, train_job
@@ -283,6 +286,7 @@ def improve(system: System, run: Path, out: Path, settings: ImproveSettings, *,
                    "timing": {"total_s": time.perf_counter() - t0}}
         write(plan.out, results, settings.controllers,
               f"{system.name}, task {decl.name!r}: held-out cost by round", render_improve)
+        from_improve(plan.out, system)  # what each round's held-out loop drove like
         per_seed[plan.seed] = results
     if seeds is None:
         return per_seed[0]
