@@ -24,14 +24,6 @@ def _reproduce(out, *extra):
     return result.output
 
 
-@pytest.fixture(scope="module")
-def toy_experiment(tmp_path_factory):
-    """The toy's tiny experiment, run once for this module's tests."""
-    out = tmp_path_factory.mktemp("engine") / "toy"
-    _reproduce(out)
-    return out
-
-
 def test_a_toy_system_runs_the_whole_experiment_and_reuses_its_runs(toy_experiment):
     out = toy_experiment
     results = json.loads((out / "results.json").read_text())

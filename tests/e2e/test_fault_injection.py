@@ -108,13 +108,11 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
-def test_a_killed_driver_takes_its_pool_with_it_and_reuse_gives_the_same_numbers(tmp_path):
+def test_a_killed_driver_takes_its_pool_with_it_and_reuse_gives_the_same_numbers(
+        tmp_path, toy_experiment):
     toy = f"{Path(__file__).resolve().parent.parent / 'toy_system.py'}:TOY"
     args = ["reproduce", toy, "--preset", "tiny", "--workers", "2"]
-    reference = tmp_path / "reference"
-    done = subprocess.run([sys.executable, "-c", CLI, *args, "--out", str(reference)],
-                          capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
+    reference = toy_experiment  # the same command, uninterrupted
     out = tmp_path / "killed"
     driver = subprocess.Popen([sys.executable, "-c", CLI, *args, "--out", str(out)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
