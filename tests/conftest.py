@@ -3,11 +3,12 @@
 Tiers: ``tests/unit`` (the default ``python -m pytest``: pure functions, seconds each),
 ``tests/integration`` (commands and training runs on tiny data) and ``tests/e2e`` (whole
 experiments, killed processes, Ray); ``python -m pytest tests`` runs all three, as CI does.
-Float64 JAX for tight tolerances; one closeness helper; one tiny pendulum dataset and one
-tiny pendulum experiment for the whole session; JAX's persistent compilation cache, shared
-with the processes the tests start, so a program compiled once is not compiled again; and
-XLA's backend optimisation off: the tests' programs run a few steps each, so compiling them
-costs more than running them (a third of the end-to-end tier's time).
+Float64 JAX for tight tolerances; one closeness helper; one tiny pendulum dataset, one tiny
+pendulum experiment and one toy-system experiment for the whole session; JAX's persistent
+compilation cache, shared with the processes the tests start, so a program compiled once is
+not compiled again; and XLA's backend optimisation off: the tests' programs run a few steps
+each, so compiling them costs more than running them (a third of the end-to-end tier's
+time).
 """
 
 import os
@@ -144,5 +145,21 @@ def pendulum_tiny(tmp_path_factory, pendulum_data):
     out = tmp_path_factory.mktemp("shared") / "pendulum_tiny"
     result = CliRunner().invoke(main, ["reproduce", "pendulum", "--preset", "tiny", "--out",
                                        str(out), "--data", str(pendulum_data)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+@pytest.fixture(scope="session")
+def toy_experiment(tmp_path_factory):
+    """The toy system's ``hypermpc reproduce TOY --preset tiny`` (``tests/toy_system.py``),
+    run once for the session: tests read it, copy it or run it again with
+    ``--reuse-runs`` (the same numbers)."""
+    from click.testing import CliRunner
+
+    from hypermpc.cli import main
+
+    toy = f"{Path(__file__).resolve().parent / 'toy_system.py'}:TOY"
+    out = tmp_path_factory.mktemp("engine") / "toy"
+    result = CliRunner().invoke(main, ["reproduce", toy, "--preset", "tiny", "--out", str(out)])
     assert result.exit_code == 0, result.output
     return out
