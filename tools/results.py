@@ -364,7 +364,9 @@ def _values_mean_std(values, spec: str, std_spec: str | None = None) -> str:
         return "—"
     if len(values) == 1:  # one seed: its value, no spread
         return f"{values[0]:{spec}}"
-    return f"{np.mean(values):{spec}} ± {np.std(values):{std_spec or spec}}"
+    mean, std = np.mean(values), np.std(values)
+    std = 0.0 if std <= 1e-12 * max(1.0, abs(mean)) else std  # equal values' rounding noise
+    return f"{mean:{spec}} ± {std:{std_spec or spec}}"
 
 
 def _seed_improves(folder: Path) -> tuple[list[str], list[dict]]:
