@@ -71,3 +71,34 @@ def test_signal_stats_give_each_signals_p95_magnitude_spread_and_share_at_the_ma
     assert stats["dq"] == {"abs_p95": 3.0, "std": 0.0}
     assert stats["u"]["at_max"] == pytest.approx(50 / 201)  # |u| ≥ 0.98 × 2 only at -2
     assert stats["u"]["std"] == pytest.approx(np.std(controls))
+
+
+@pytest.mark.parametrize("accepted", [True, False])
+def test_a_gated_rounds_held_out_loop_is_copied_where_the_current_run_was_kept(
+        tmp_path, monkeypatch, accepted):
+    from hypermpc.experiment.improve_gate import HeldOutJob, held_out_job
+
+    run = tmp_path / "round_2_run"
+    run.mkdir()
+    (run / DECISION_FILE).write_text(json.dumps({"accepted": accepted}))
+    previous = tmp_path / "round_1_held_out"
+    previous.mkdir()
+    (previous / "summary.json").write_text(json.dumps(_summary(5.0)))
+    (previous / "episodes.parquet").write_text("the previous loop's episodes")
+    driven = []
+
+    def control(job):
+        driven.append(job)
+        return {"summary": _summary(4.0)}
+
+    monkeypatch.setattr(job_functions, "control_job", control)
+    log = tmp_path / "round_2_held_out"
+    job = HeldOutJob(ControlJob("toy", "task", "tiny", "hyperpm", str(run),
+                                log_data=str(log)), str(previous))
+    result = held_out_job(job)
+    if accepted:  # new weights: driven
+        assert result["summary"]["cost_mean"] == 4.0 and driven == [job.control]
+    else:  # the same weights from the same initial conditions: the previous loop's
+        assert result["summary"]["cost_mean"] == 5.0 and not driven
+        assert (log / "episodes.parquet").read_text() == "the previous loop's episodes"
+        assert not list(tmp_path.glob(".*.tmp"))

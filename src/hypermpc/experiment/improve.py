@@ -54,7 +54,7 @@ from hypermpc._io import atomic_write_json
 from hypermpc.data import FutureControls
 from hypermpc.errors import ConfigError
 from hypermpc.experiment.improve_data import from_improve
-from hypermpc.experiment.improve_gate import Acceptance, GateJob, gate_job
+from hypermpc.experiment.improve_gate import Acceptance, GateJob, HeldOutJob, gate_job, held_out_job
 from hypermpc.experiment.improve_report import render_improve, render_improve_seeds, write
 from hypermpc.experiment.job_functions import ControlJob, TrainJob, control_job, train_job
 from hypermpc.experiment.jobs import Job
@@ -329,10 +329,16 @@ def _jobs(system, preset, decl, plan: _Plan, settings: ImproveSettings, episodes
     for r in range(settings.rounds + 1):
         for name in settings.controllers:
             after = (_made(r, name, settings),) if r else ()
-            jobs.append(Job(f"held_out:{r}:{name}", control_job, (ControlJob(
+            held_out = ControlJob(
                 system.ref, decl.name, preset.name, name, str(plan.run_of(r, name)),
-                overrides=held, data=task_data, log_data=str(plan.held_out_log(r, name))),),
-                after=after, cost=2.0 * held_episodes))
+                overrides=held, data=task_data, log_data=str(plan.held_out_log(r, name)))
+            if r and settings.accept is Acceptance.BETTER:  # a kept current run: no rerun
+                fn, args = held_out_job, HeldOutJob(held_out,
+                                                    str(plan.held_out_log(r - 1, name)))
+            else:
+                fn, args = control_job, held_out
+            jobs.append(Job(f"held_out:{r}:{name}", fn, (args,), after=after,
+                            cost=2.0 * held_episodes))
             if r == settings.rounds:
                 continue
             logs = [plan.out / f"round_{k + 1}" / "logs" / name for k in range(r + 1)]

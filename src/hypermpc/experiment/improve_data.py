@@ -59,7 +59,8 @@ def data_by_round(system, preset, original: Path, folders: dict[int, dict[str, P
 
     model = system.model
     dataset, split = load_system_data(system, original, preset)
-    train = [e for e in dataset.episodes if e.id in set(split["train"])]
+    train_ids = set(split["train"])
+    train = [e for e in dataset.episodes if e.id in train_ids]
     states, controls = _stack(train)
     control_max = np.max(np.abs(controls), axis=0)
     names = (model.state_names, model.control_names)

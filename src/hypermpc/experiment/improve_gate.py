@@ -18,10 +18,16 @@ import shutil
 from dataclasses import dataclass, replace
 from enum import StrEnum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hypermpc._io import atomic_write_json
+from hypermpc.experiment.logged_data import SUMMARY_FILE
 
-__all__ = ["Acceptance", "GateJob", "better", "gate_job", "DECISION_FILE"]
+if TYPE_CHECKING:
+    from hypermpc.experiment.job_functions import ControlJob
+
+__all__ = ["Acceptance", "GateJob", "HeldOutJob", "better", "gate_job", "held_out_job",
+           "DECISION_FILE"]
 
 DECISION_FILE = "acceptance.json"
 """In a gated round's run: what the gate compared and chose."""
@@ -52,10 +58,23 @@ class GateJob:
         out: the round's run folder: a copy of the chosen run with :data:`DECISION_FILE`.
     """
 
-    control: object
+    control: ControlJob
     current: str
     current_summary: str
     out: str
+
+
+@dataclass(frozen=True)
+class HeldOutJob:
+    """A gated round's held-out loop (:func:`held_out_job`).
+
+    Attributes:
+        control: the round's held-out closed loop (logged to ``control.log_data``).
+        previous_log: the previous round's held-out log (with its summary).
+    """
+
+    control: ControlJob
+    previous_log: str
 
 
 def better(candidate: dict, current: dict) -> bool:
@@ -88,3 +107,22 @@ def gate_job(job: GateJob) -> dict:
 
 def _brief(summary: dict) -> dict:
     return {k: summary[k] for k in ("cost_mean", "success_rate", "solver_failure_rate")}
+
+
+def held_out_job(job: HeldOutJob) -> dict:
+    """The round's held-out loop; where the gate kept the current run, the previous
+    round's loop drove the same weights from the same initial conditions (the loops are
+    deterministic), so its log and summary are copied instead of driven again."""
+    from hypermpc.experiment.job_functions import control_job
+
+    decision = json.loads((Path(job.control.run_dir) / DECISION_FILE).read_text())
+    previous = Path(job.previous_log)
+    if decision["accepted"] or not (previous / SUMMARY_FILE).exists():
+        return control_job(job.control)
+    out = Path(job.control.log_data)
+    tmp = out.with_name(f".{out.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(previous, tmp)
+    shutil.rmtree(out, ignore_errors=True)  # a log of an interrupted try
+    tmp.rename(out)
+    return {"summary": json.loads((out / SUMMARY_FILE).read_text()), "copied_from": str(previous)}
