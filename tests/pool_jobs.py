@@ -1,6 +1,8 @@
 """Job functions for the job-pool tests: module-level, so worker processes can import them
 (``tests/`` is on their path) and Ray can pickle them by value."""
 
+from pathlib import Path
+
 import numpy as np
 
 from hypermpc.experiment.jobs import Job
@@ -27,11 +29,20 @@ def outcome_table(outcomes) -> dict:
 
 
 
-def affinity_after(seconds: float) -> tuple[int, ...]:
+def affinity_after(seconds: float, meet: str | None = None, n: int = 2
+                   ) -> tuple[int, ...]:
+    """The cores this worker may run on, after ``seconds``; with ``meet`` (a folder) only
+    once ``n`` jobs are running at once (each leaves its pid there), so each is in a worker
+    of its own however slowly the pool's workers start."""
     import os
     import time
 
-    time.sleep(seconds)  # both jobs run at once, one per worker
+    time.sleep(seconds)
+    if meet is not None:
+        (Path(meet) / str(os.getpid())).touch()
+        deadline = time.monotonic() + 120
+        while len(list(Path(meet).iterdir())) < n and time.monotonic() < deadline:
+            time.sleep(0.05)
     return tuple(sorted(os.sched_getaffinity(0)))
 
 

@@ -92,7 +92,7 @@ def test_training_jobs_ask_ray_for_the_gpus_given_and_the_others_for_none():
 @pytest.mark.skipif(not hasattr(__import__("os"), "sched_setaffinity")
                     or len(__import__("os").sched_getaffinity(0)) < 2,
                     reason="needs two cores and CPU affinity (Linux)")
-def test_two_process_workers_run_on_a_core_each():
+def test_two_process_workers_run_on_a_core_each(tmp_path):
     import os
 
     from hypermpc.experiment.executors import ProcessExecutor
@@ -101,8 +101,9 @@ def test_two_process_workers_run_on_a_core_each():
     executor = ProcessExecutor(2)
     assert executor.describe() == "2 processes, one core each"
     try:
-        futures = [executor.submit(affinity_after, (1.0,), name=f"j{i}", resources={})
-                   for i in range(2)]
+        # the two jobs wait for each other: each runs in a worker of its own
+        futures = [executor.submit(affinity_after, (0.0, str(tmp_path)), name=f"j{i}",
+                                   resources={}) for i in range(2)]
         seen = [f.result()[0] for f in futures]
     finally:
         executor.close()
